@@ -1,0 +1,22 @@
+# The two commands of the README. Both build .venv on first use.
+PY ?= python3
+VENV := .venv
+export MUJOCO_GL ?= egl
+
+$(VENV)/.installed: pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet -e '.[dev,bench]'
+	touch $@
+
+.PHONY: install demo test lint
+install: $(VENV)/.installed
+
+demo: install  ## learn a small ES table on the embedded stack (router, SQLite, N workers)
+	$(VENV)/bin/dexlab demo
+
+test: install  ## the whole test suite
+	$(VENV)/bin/pytest -q
+
+lint: install
+	$(VENV)/bin/ruff check .

@@ -1,0 +1,6 @@
+"""Dexlab's client library: `Client`, `JobHandle`, and the `DexlabError` a server's `Error` becomes."""
+
+from client.bus import BusTimeout, DexlabError
+from client.client import Client, JobHandle, StoreClient
+
+__all__ = ["BusTimeout", "Client", "DexlabError", "JobHandle", "StoreClient"]

@@ -1,0 +1,133 @@
+"""Zenoh sessions and request/reply over queryables, shared by the client and every service.
+
+The client library is the one way to speak to Dexlab, so the services use its transport too:
+config building (explicit endpoints, no multicast), typed `get` with `Error` replies, and a
+queryable wrapper that turns anything a handler raises into an `Error` instead of a crash.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import zenoh
+from pydantic import BaseModel, TypeAdapter
+
+from schemas.codec import MAX_PAYLOAD_BYTES, WireError, decode, encode
+from schemas.errors import Error, ErrorCode
+from schemas.keys import DEFAULT_ENDPOINT
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+
+class DexlabError(Exception):
+    """A server's `Error` reply, raised in the caller with its code, message and field."""
+
+    def __init__(self, error: Error) -> None:
+        where = f" [{error.field}]" if error.field else ""
+        super().__init__(f"{error.code}: {error.message}{where}")
+        self.error = error
+
+    @property
+    def code(self) -> ErrorCode:
+        return self.error.code
+
+
+class BusTimeout(DexlabError):
+    """No reply within the timeout: the service is down, frozen or unreachable."""
+
+
+def make_config(mode: str = "client", connect: list[str] | None = None,
+                listen: list[str] | None = None, config_file: Path | None = None,
+                overrides: dict[str, Any] | None = None) -> zenoh.Config:
+    """A zenoh config with explicit endpoints and multicast scouting off (unless a file says)."""
+    conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    settings: dict[str, Any] = {"mode": mode}
+    if not config_file:
+        settings["scouting/multicast/enabled"] = False
+    if connect:
+        settings["connect/endpoints"] = connect
+    if listen is not None:
+        settings["listen/endpoints"] = listen
+    settings.update(overrides or {})
+    for key, value in settings.items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def open_session(connect: str | list[str] | None = DEFAULT_ENDPOINT, *, mode: str = "client",
+                 listen: list[str] | None = None, config_file: Path | None = None,
+                 overrides: dict[str, Any] | None = None) -> zenoh.Session:
+    """Open a zenoh session connected to the given router endpoint(s)."""
+    endpoints = [connect] if isinstance(connect, str) else connect
+    return zenoh.open(make_config(mode, endpoints, listen, config_file, overrides))
+
+
+def request(session: zenoh.Session, key: str, payload: BaseModel | dict | None,
+            answer: type[T] | TypeAdapter[T], timeout: float = 5.0) -> T:
+    """`get` one reply from `key` and validate it as `answer`; an `Error` reply is raised."""
+    body = encode(payload) if payload is not None else b"{}"
+    for reply in session.get(key, payload=body, timeout=timeout):
+        if reply.ok is not None:
+            return decode(answer, reply.ok.payload.to_bytes(), max_bytes=64 * MAX_PAYLOAD_BYTES)
+        raw = reply.err.payload.to_bytes()
+        try:
+            raise DexlabError(decode(Error, raw))
+        except WireError:
+            text = raw.decode(errors="replace")
+            if "timeout" in text.lower():
+                raise BusTimeout(Error(code=ErrorCode.TIMEOUT,
+                                       message=f"no reply from {key} within {timeout} s")) from None
+            raise DexlabError(Error(code=ErrorCode.INTERNAL, message=text[:500])) from None
+    raise BusTimeout(Error(code=ErrorCode.UNAVAILABLE,
+                           message=f"nothing answers {key}: is the service running and connected?"))
+
+
+Handler = Callable[[zenoh.Query], BaseModel]
+
+
+def serve(session: zenoh.Session, key: str, handler: Handler) -> zenoh.Queryable:
+    """Declare a queryable whose handler returns a model; failures become `Error` replies."""
+
+    def on_query(query: zenoh.Query) -> None:
+        try:
+            answer = handler(query)
+            query.reply(query.key_expr, encode(answer))
+        except WireError as exc:
+            _reply_error(query, exc.error)
+        except DexlabError as exc:
+            _reply_error(query, exc.error)
+        except Exception as exc:  # a service must outlive any handler bug
+            log.error("handler for %s failed: %s", key, traceback.format_exc())
+            _reply_error(query, Error(code=ErrorCode.INTERNAL, message=f"{type(exc).__name__}: {exc}"))
+
+    return session.declare_queryable(key, on_query)
+
+
+def _reply_error(query: zenoh.Query, error: Error) -> None:
+    try:
+        query.reply_err(encode(error))
+    except Exception:  # the querier may be gone; nothing left to tell
+        log.debug("could not reply to %s", query.key_expr)
+
+
+def payload_of(query: zenoh.Query) -> bytes | None:
+    """The query's payload bytes, or None."""
+    return query.payload.to_bytes() if query.payload is not None else None
+
+
+def wait_for_signal() -> None:
+    """Block until SIGINT or SIGTERM: the lifetime of every Dexlab service process."""
+    import signal
+    import threading
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    while not stop.wait(0.5):
+        pass

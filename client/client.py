@@ -1,0 +1,225 @@
+"""The Python client: submit jobs, watch and cancel them, query the primitive store.
+
+    with Client(connect="tcp/127.0.0.1:7447") as dx:
+        job = dx.submit(EsPrimitiveJob(goal=EsGoal(pose=(25, 0, 0, 0, 0, 0))))
+        status = job.wait(progress=True)
+        table = dx.store.list(kind="es")
+"""
+
+from __future__ import annotations
+
+import queue
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import zenoh
+from pydantic import BaseModel
+from tqdm import tqdm
+
+from client.bus import BusTimeout, DexlabError, open_session, request
+from schemas.codec import WireError, decode, encode
+from schemas.errors import Error, ErrorCode
+from schemas.jobs import (
+    JOB_SPEC,
+    CancelReply,
+    JobEvent,
+    JobsList,
+    JobSpec,
+    JobsQuery,
+    JobState,
+    JobStatus,
+    SubmitReply,
+)
+from schemas.keys import DEFAULT_ENDPOINT, DEFAULT_PREFIX, Keys
+from schemas.store import (
+    LOOKUP_ANSWER,
+    LOOKUP_QUERY,
+    DeleteQuery,
+    DeleteReply,
+    GetQuery,
+    ListQuery,
+    LookupAnswer,
+    LookupQuery,
+    Primitive,
+    PrimitiveList,
+)
+
+
+class JobHandle:
+    """A submitted job: status, events, wait, cancel."""
+
+    def __init__(self, client: Client, job_id: str) -> None:
+        self.client = client
+        self.id = job_id
+
+    def __repr__(self) -> str:
+        return f"JobHandle({self.id!r})"
+
+    def status(self, timeout: float | None = None) -> JobStatus:
+        return self.client._request(self.client.keys.job(self.id), None, JobStatus, timeout)
+
+    def cancel(self, timeout: float | None = None) -> CancelReply:
+        return self.client._request(self.client.keys.job_cancel(self.id), None, CancelReply,
+                                    timeout)
+
+    def events(self, timeout: float | None = None) -> Iterator[JobEvent]:
+        """Progress events as they arrive, until the job ends (or `timeout` s of silence)."""
+        inbox: queue.Queue[JobEvent] = queue.Queue()
+
+        def on_event(sample: zenoh.Sample) -> None:
+            try:
+                inbox.put(decode(JobEvent, sample.payload.to_bytes()))
+            except WireError:
+                pass
+
+        sub = self.client.session.declare_subscriber(self.client.keys.job_events(self.id),
+                                                     on_event)
+        try:
+            status = self.status()
+            if status.state.final:
+                return
+            while True:
+                try:
+                    event = inbox.get(timeout=timeout if timeout is not None else 1.0)
+                except queue.Empty:
+                    if timeout is not None:
+                        return
+                    if self.status().state.final:
+                        return
+                    continue
+                yield event
+                if event.state.final:
+                    return
+        finally:
+            sub.undeclare()
+
+    def wait(self, timeout: float | None = None, progress: bool = False,
+             poll_s: float = 0.5) -> JobStatus:
+        """Block until the job ends; with `progress`, a progress bar fed by its events."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        bar = tqdm(desc=self.id, unit="step", dynamic_ncols=True) if progress else None
+        inbox: queue.Queue[JobEvent] = queue.Queue()
+
+        def on_event(sample: zenoh.Sample) -> None:
+            try:
+                inbox.put(decode(JobEvent, sample.payload.to_bytes()))
+            except WireError:
+                pass
+
+        sub = self.client.session.declare_subscriber(self.client.keys.job_events(self.id),
+                                                     on_event)
+        try:
+            status = self.status()
+            while not status.state.final:
+                if deadline is not None and time.monotonic() > deadline:
+                    raise BusTimeout(Error(code=ErrorCode.TIMEOUT,
+                                           message=f"job {self.id} still {status.state} after "
+                                                   f"{timeout} s"))
+                try:
+                    event = inbox.get(timeout=poll_s)
+                except queue.Empty:
+                    status = self.status()
+                    continue
+                if bar is not None:
+                    p = event.progress
+                    if p.total:
+                        bar.total = p.total
+                        bar.unit = p.unit
+                        bar.n = p.done
+                    best = f" best={p.best:.3g}" if p.best is not None else ""
+                    bar.set_postfix_str(f"{p.message}{best}"[:60], refresh=False)
+                    bar.refresh()
+                if event.state.final:
+                    status = self.status()
+            return status
+        finally:
+            sub.undeclare()
+            if bar is not None:
+                bar.close()
+
+
+class StoreClient:
+    """The primitive store: get, list, delete, lookup."""
+
+    def __init__(self, client: Client) -> None:
+        self.client = client
+
+    def get(self, primitive_id: str) -> Primitive:
+        return self.client._request(self.client.keys.store("get"), GetQuery(id=primitive_id),
+                                    Primitive)
+
+    def list(self, kind: str | None = None, table: str | None = None,
+             job_id: str | None = None, limit: int = 1000) -> list[Primitive]:
+        q = ListQuery(kind=kind, table=table, job_id=job_id, limit=limit)
+        return self.client._request(self.client.keys.store("list"), q, PrimitiveList).primitives
+
+    def delete(self, primitive_id: str) -> bool:
+        return self.client._request(self.client.keys.store("delete"),
+                                    DeleteQuery(id=primitive_id), DeleteReply).deleted
+
+    def lookup(self, query: LookupQuery | dict[str, Any]) -> LookupAnswer:
+        q = LOOKUP_QUERY.validate_python(query) if isinstance(query, dict) else query
+        return self.client._request(self.client.keys.store("lookup"), q, LOOKUP_ANSWER)
+
+
+class Client:
+    """A connection to a Dexlab deployment through its zenoh router."""
+
+    def __init__(self, connect: str | list[str] = DEFAULT_ENDPOINT, prefix: str = DEFAULT_PREFIX,
+                 timeout: float = 10.0, config_file: Path | None = None) -> None:
+        self.keys = Keys(prefix)
+        self.timeout = timeout
+        self.session = open_session(connect, config_file=config_file)
+        self.store = StoreClient(self)
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.session.close()
+
+    def _request(self, key: str, payload: BaseModel | None, answer: Any,
+                 timeout: float | None = None) -> Any:
+        return request(self.session, key, payload, answer, timeout or self.timeout)
+
+    def submit(self, spec: JobSpec | dict[str, Any]) -> JobHandle:
+        """Validate `spec` here, send it, and return a handle; a server `Error` is raised."""
+        if isinstance(spec, dict):
+            try:
+                spec = JOB_SPEC.validate_python(spec)
+            except ValueError as exc:
+                raise DexlabError(decode_error(exc)) from None
+        reply = request(self.session, self.keys.submit, spec, SubmitReply, self.timeout)
+        return JobHandle(self, reply.job_id)
+
+    def job(self, job_id: str) -> JobHandle:
+        return JobHandle(self, job_id)
+
+    def jobs(self, state: JobState | None = None, limit: int = 100) -> list[JobStatus]:
+        return self._request(self.keys.jobs_list, JobsQuery(state=state, limit=limit),
+                             JobsList).jobs
+
+    def send_raw(self, key: str, payload: bytes, timeout: float | None = None) -> bytes:
+        """Send arbitrary bytes to a queryable (for tools and tests of the error path)."""
+        for reply in self.session.get(key, payload=payload, timeout=timeout or self.timeout):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+            raise DexlabError(decode(Error, reply.err.payload.to_bytes()))
+        raise BusTimeout(Error(code=ErrorCode.UNAVAILABLE, message=f"nothing answers {key}"))
+
+
+def decode_error(exc: ValueError) -> Error:
+    """An `Error` for a spec that failed validation on the client side."""
+    from pydantic import ValidationError
+
+    if isinstance(exc, ValidationError):
+        return Error.from_validation(exc)
+    return Error(code=ErrorCode.INVALID, message=str(exc))
+
+
+__all__ = ["BusTimeout", "Client", "DexlabError", "JobHandle", "StoreClient", "encode"]

@@ -1,0 +1,1 @@
+"""The `dexlab` command: a thin layer over the client library and the services."""

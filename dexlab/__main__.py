@@ -1,0 +1,5 @@
+"""`python -m dexlab` is the `dexlab` command."""
+
+from dexlab.cli import main
+
+main()

@@ -1,0 +1,1 @@
+"""The job queue, the lease scheduler, and the pure ask/tell learners."""

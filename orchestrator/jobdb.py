@@ -1,0 +1,197 @@
+"""The orchestrator's persistent state in SQLite (WAL): jobs, learner checkpoints, trials, outbox.
+
+Every state change of a job (a tell, the asks it caused, the checkpoint, new primitives) is
+written in one transaction, so a restart resumes from a consistent point and never re-runs a
+trial whose result was counted.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY, kind TEXT NOT NULL, name TEXT NOT NULL, spec TEXT NOT NULL,
+    state TEXT NOT NULL, error TEXT, result TEXT, progress TEXT NOT NULL DEFAULT '{}',
+    checkpoint TEXT, trials_done INTEGER NOT NULL DEFAULT 0,
+    trials_failed INTEGER NOT NULL DEFAULT 0, consecutive_failures INTEGER NOT NULL DEFAULT 0,
+    event_seq INTEGER NOT NULL DEFAULT 0, created_at REAL NOT NULL, updated_at REAL NOT NULL);
+CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state);
+CREATE TABLE IF NOT EXISTS trials (
+    job_id TEXT NOT NULL, trial_id TEXT NOT NULL, kind TEXT NOT NULL, request TEXT NOT NULL,
+    state TEXT NOT NULL, attempts INTEGER NOT NULL DEFAULT 0, worker_id TEXT, error TEXT,
+    seq INTEGER NOT NULL, PRIMARY KEY (job_id, trial_id));
+CREATE INDEX IF NOT EXISTS trials_pending ON trials(job_id, state);
+CREATE TABLE IF NOT EXISTS outbox (
+    id TEXT PRIMARY KEY, job_id TEXT NOT NULL, payload TEXT NOT NULL);
+"""
+
+
+@dataclass
+class JobRow:
+    """One row of `jobs`, decoded."""
+
+    id: str
+    kind: str
+    name: str
+    spec: dict[str, Any]
+    state: str
+    error: str | None
+    result: dict[str, Any] | None
+    progress: dict[str, Any]
+    checkpoint: dict[str, Any] | None
+    trials_done: int
+    trials_failed: int
+    consecutive_failures: int
+    event_seq: int
+    created_at: float
+    updated_at: float
+
+
+@dataclass
+class TrialRow:
+    """One row of `trials`: a trial the learner asked for and its fate."""
+
+    job_id: str
+    trial_id: str
+    kind: str
+    request: str
+    state: str
+    attempts: int
+    worker_id: str | None
+    error: str | None
+    seq: int
+
+
+class JobDB:
+    """Thread-safe access to the orchestrator's SQLite file."""
+
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._conn = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
+        self._conn.execute("PRAGMA journal_mode=WAL")
+        self._conn.execute("PRAGMA synchronous=NORMAL")
+        self._conn.executescript(_SCHEMA)
+        self._lock = threading.RLock()
+
+    def close(self) -> None:
+        with self._lock:
+            self._conn.close()
+
+    @contextmanager
+    def transaction(self) -> Iterator[sqlite3.Connection]:
+        """One atomic unit of change."""
+        with self._lock:
+            self._conn.execute("BEGIN IMMEDIATE")
+            try:
+                yield self._conn
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
+            self._conn.execute("COMMIT")
+
+    # jobs -------------------------------------------------------------------------------
+    def insert_job(self, c: sqlite3.Connection, job_id: str, kind: str, name: str,
+                   spec: dict[str, Any], state: str) -> None:
+        now = time.time()
+        c.execute("INSERT INTO jobs (id, kind, name, spec, state, created_at, updated_at) "
+                  "VALUES (?,?,?,?,?,?,?)", (job_id, kind, name, json.dumps(spec), state, now, now))
+
+    def update_job(self, c: sqlite3.Connection, job_id: str, **fields: Any) -> None:
+        encoded = {k: (json.dumps(v) if k in ("result", "progress", "checkpoint") and v is not None
+                       else v) for k, v in fields.items()}
+        encoded["updated_at"] = time.time()
+        cols = ", ".join(f"{k}=?" for k in encoded)
+        c.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*encoded.values(), job_id))
+
+    def job(self, job_id: str) -> JobRow | None:
+        with self._lock:
+            row = self._conn.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
+        return _job_row(row) if row else None
+
+    def jobs(self, state: str | None = None, limit: int = 100,
+             states: tuple[str, ...] | None = None) -> list[JobRow]:
+        with self._lock:
+            if states:
+                marks = ",".join("?" * len(states))
+                rows = self._conn.execute(
+                    f"SELECT * FROM jobs WHERE state IN ({marks}) ORDER BY created_at LIMIT ?",
+                    (*states, limit)).fetchall()
+            elif state:
+                rows = self._conn.execute(
+                    "SELECT * FROM jobs WHERE state=? ORDER BY created_at DESC LIMIT ?",
+                    (state, limit)).fetchall()
+            else:
+                rows = self._conn.execute(
+                    "SELECT * FROM jobs ORDER BY created_at DESC LIMIT ?", (limit,)).fetchall()
+        return [_job_row(r) for r in rows]
+
+    def count_jobs(self, states: tuple[str, ...]) -> int:
+        marks = ",".join("?" * len(states))
+        with self._lock:
+            return self._conn.execute(
+                f"SELECT COUNT(*) FROM jobs WHERE state IN ({marks})", states).fetchone()[0]
+
+    # trials -----------------------------------------------------------------------------
+    def insert_trial(self, c: sqlite3.Connection, job_id: str, trial_id: str, kind: str,
+                     request: str, seq: int) -> None:
+        c.execute("INSERT INTO trials (job_id, trial_id, kind, request, state, seq) "
+                  "VALUES (?,?,?,?,'pending',?)", (job_id, trial_id, kind, request, seq))
+
+    def set_trial(self, c: sqlite3.Connection, job_id: str, trial_id: str, **fields: Any) -> None:
+        cols = ", ".join(f"{k}=?" for k in fields)
+        c.execute(f"UPDATE trials SET {cols} WHERE job_id=? AND trial_id=?",
+                  (*fields.values(), job_id, trial_id))
+
+    def trials(self, job_id: str, state: str | None = None) -> list[TrialRow]:
+        with self._lock:
+            if state:
+                rows = self._conn.execute(
+                    "SELECT * FROM trials WHERE job_id=? AND state=? ORDER BY seq",
+                    (job_id, state)).fetchall()
+            else:
+                rows = self._conn.execute(
+                    "SELECT * FROM trials WHERE job_id=? ORDER BY seq", (job_id,)).fetchall()
+        return [TrialRow(*r) for r in rows]
+
+    def trial_count(self, job_id: str) -> int:
+        with self._lock:
+            return self._conn.execute(
+                "SELECT COUNT(*) FROM trials WHERE job_id=?", (job_id,)).fetchone()[0]
+
+    # outbox -----------------------------------------------------------------------------
+    def add_outbox(self, c: sqlite3.Connection, primitive_id: str, job_id: str,
+                   payload: str) -> None:
+        c.execute("INSERT OR REPLACE INTO outbox (id, job_id, payload) VALUES (?,?,?)",
+                  (primitive_id, job_id, payload))
+
+    def outbox(self, limit: int = 100) -> list[tuple[str, str, str]]:
+        with self._lock:
+            return self._conn.execute(
+                "SELECT id, job_id, payload FROM outbox LIMIT ?", (limit,)).fetchall()
+
+    def outbox_count(self, job_id: str) -> int:
+        with self._lock:
+            return self._conn.execute(
+                "SELECT COUNT(*) FROM outbox WHERE job_id=?", (job_id,)).fetchone()[0]
+
+    def remove_outbox(self, primitive_id: str) -> None:
+        with self._lock:
+            self._conn.execute("DELETE FROM outbox WHERE id=?", (primitive_id,))
+
+
+def _job_row(row: tuple) -> JobRow:
+    (id_, kind, name, spec, state, error, result, progress, checkpoint, done, failed, consec,
+     seq, created, updated) = row
+    return JobRow(id_, kind, name, json.loads(spec), state, error,
+                  json.loads(result) if result else None, json.loads(progress or "{}"),
+                  json.loads(checkpoint) if checkpoint else None, done, failed, consec, seq,
+                  created, updated)

@@ -1,0 +1,75 @@
+"""The one learner protocol every job kind implements (ask/tell, pure, checkpointable).
+
+A learner never does I/O and draws all randomness from its own seeded generator, so the same
+code runs in a unit test, in a local loop (`orchestrator.local`) and in the service.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+from schemas.jobs import JobSpec, Progress
+from schemas.store import Primitive, PrimitiveData
+from schemas.trials import TrialRequest, TrialResult
+
+
+@dataclass(frozen=True)
+class Ask:
+    """One trial the learner wants run; `key` is unique within the job and names the trial."""
+
+    key: str
+    request: TrialRequest
+
+
+@dataclass(frozen=True)
+class NewPrimitive:
+    """A finished primitive for the store; `key` is unique within the job (idempotent puts)."""
+
+    key: str
+    table: str
+    quality: float | None
+    data: PrimitiveData
+
+
+@runtime_checkable
+class Learner(Protocol):
+    """Ask for trials, be told their outcomes, say when done; state() round-trips as JSON."""
+
+    def ask(self) -> list[Ask]:
+        """Trials to run now; empty while the learner waits for outstanding results."""
+        ...
+
+    def tell(self, key: str, result: TrialResult | None, error: str | None = None) -> None:
+        """The outcome of trial `key`: a result, or None and the reason it failed."""
+        ...
+
+    @property
+    def done(self) -> bool: ...
+
+    def progress(self) -> Progress: ...
+
+    def take_primitives(self) -> list[NewPrimitive]:
+        """Primitives finished since the last call (each returned once)."""
+        ...
+
+    def result(self) -> dict[str, Any]:
+        """A JSON-able summary of the finished job."""
+        ...
+
+    def state(self) -> dict[str, Any]:
+        """Everything needed to resume: JSON-able, including the RNG state."""
+        ...
+
+    @classmethod
+    def required_primitives(cls, spec: JobSpec) -> list[str]:
+        """Ids of stored primitives the job needs (a DMP to reproduce, a SOM); fetched first."""
+        ...
+
+    @classmethod
+    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> Learner:
+        """A fresh learner for `spec`, given the primitives `required_primitives` named."""
+        ...
+
+    @classmethod
+    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> Learner: ...

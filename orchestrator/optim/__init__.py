@@ -1,0 +1,46 @@
+"""Ask/tell optimisers for learning one primitive: the paper's modified ES and its peers.
+
+`create` builds one from an `OptimizerSpec`; `restore` rebuilds one from its `state()`.
+All minimise a loss (the ES learners pass ``-f``, eq. 1 of section 2).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from orchestrator.optim.base import Optimizer
+from orchestrator.optim.cma_es import CmaES
+from orchestrator.optim.modified_es import ModifiedES
+from orchestrator.optim.one_plus_one import OnePlusOneES
+from schemas.es import OptimizerSpec
+
+OPTIMIZERS: dict[str, type[ModifiedES] | type[OnePlusOneES] | type[CmaES]] = {
+    ModifiedES.method: ModifiedES,
+    OnePlusOneES.method: OnePlusOneES,
+    CmaES.method: CmaES,
+}
+
+
+def create(spec: OptimizerSpec, x0: Sequence[float], rng: np.random.Generator,
+           target: float | None = None) -> Optimizer:
+    """The optimiser `spec.method` names, started at x0, stopping at loss `target`."""
+    if spec.method == ModifiedES.method:
+        return ModifiedES(x0, spec.sigma0, spec.lambda0, c_d=spec.c_d, alpha=spec.alpha,
+                          window=spec.window, target=target,
+                          max_generations=spec.max_generations, rng=rng)
+    if spec.method == OnePlusOneES.method:
+        return OnePlusOneES(x0, spec.sigma0, c_d=spec.c_d, window=spec.window, target=target,
+                            max_generations=spec.max_generations, rng=rng)
+    return CmaES(x0, spec.sigma0, target=target, max_generations=spec.max_generations, rng=rng)
+
+
+def restore(state: dict[str, Any]) -> Optimizer:
+    """The optimiser a `state()` dict describes (dispatch on its "method")."""
+    return OPTIMIZERS[state["method"]].from_state(state)
+
+
+__all__ = ["OPTIMIZERS", "CmaES", "ModifiedES", "OnePlusOneES", "Optimizer", "create",
+           "restore"]

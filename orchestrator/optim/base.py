@@ -1,0 +1,84 @@
+"""The ask/tell contract every primitive optimiser meets (pycma's shape), and RNG checkpoints.
+
+All optimisers here MINIMISE, like pycma: the ES learners pass the loss ``-f`` of the paper's
+quality metric (eq. 1, ``f <= 0`` grows with quality), so the paper's selection "argmin" over
+``-f`` is the best of the candidates. A failed candidate is told as ``+inf``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@runtime_checkable
+class Optimizer(Protocol):
+    """Ask for candidates, tell their losses, stop; ``state()`` round-trips through JSON."""
+
+    def ask(self) -> list[np.ndarray]:
+        """The candidates of the next generation (evaluate them together, in parallel)."""
+        ...
+
+    def tell(self, xs: list[np.ndarray], losses: list[float]) -> None:
+        """The losses of the candidates ``ask`` returned, in the same order (``inf``: failed)."""
+        ...
+
+    def stop(self) -> dict[str, float]:
+        """Why the run should end (empty while it should go on), like pycma's ``stop()``."""
+        ...
+
+    def recommend(self) -> np.ndarray:
+        """The command to report now: the parent, or CMA's mean under noise."""
+        ...
+
+    @property
+    def generation(self) -> int:
+        """Generations told so far."""
+        ...
+
+    @property
+    def best_loss(self) -> float:
+        """The loss the optimiser currently believes its recommendation has (``inf``: none)."""
+        ...
+
+    def state(self) -> dict[str, Any]:
+        """Everything needed to resume, RNG included; JSON-able."""
+        ...
+
+
+def rng_state(rng: np.random.Generator) -> dict[str, Any]:
+    """A JSON-safe copy of a Generator's state (large integers as strings for any JSON reader)."""
+    return _stringify(rng.bit_generator.state)
+
+
+def rng_from_state(state: dict[str, Any]) -> np.random.Generator:
+    """The Generator that `rng_state` described, continuing exactly where it stopped."""
+    raw = _unstringify(state)
+    bit_gen = getattr(np.random, raw["bit_generator"])()
+    bit_gen.state = raw
+    return np.random.Generator(bit_gen)
+
+
+def _stringify(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _stringify(v) for k, v in obj.items()}
+    if isinstance(obj, bool):
+        return obj
+    if isinstance(obj, int):
+        return {"int": str(obj)}
+    return obj
+
+
+def _unstringify(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        if set(obj) == {"int"}:
+            return int(obj["int"])
+        return {k: _unstringify(v) for k, v in obj.items()}
+    return obj
+
+
+def as_loss(value: float) -> float:
+    """A told loss as a float, NaN and failures mapped to ``+inf`` (never selected)."""
+    v = float(value)
+    return v if np.isfinite(v) else float("inf")

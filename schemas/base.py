@@ -1,0 +1,53 @@
+"""Base classes every job spec, trial request and trial result derive from."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+
+def _finite(v: float) -> float:
+    if not math.isfinite(v):
+        raise ValueError("must be a finite number (got NaN or infinity)")
+    return v
+
+
+Finite = Annotated[float, AfterValidator(_finite)]
+"""A float that rejects NaN and infinities at the wire."""
+
+
+class Wire(BaseModel):
+    """A message on the bus: unknown fields are refused so typos are caught, not ignored."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class JobSpecBase(Wire):
+    """What every job kind carries besides its own parameters."""
+
+    name: str = Field("", max_length=200, description="A label for people; not unique.")
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="Seeds every random choice of the job.")
+    max_consecutive_failures: int = Field(
+        10, ge=1, le=10_000, description="Fail the job after this many failed trials in a row."
+    )
+    lease_s: float = Field(
+        30.0, gt=0, le=3600, description="How long a worker may hold one trial before re-issue."
+    )
+
+
+class TrialRequestBase(Wire):
+    """A trial is a pure function of its request; the seed drives its sensor noise."""
+
+    seed: int = Field(0, ge=0, le=2**32 - 1)
+    step_budget: int = Field(
+        200_000, ge=1, le=50_000_000, description="Fail the trial past this many mj_step calls."
+    )
+
+
+class TrialResultBase(Wire):
+    """What every trial result reports besides its own measurements."""
+
+    sim_steps: int = Field(0, ge=0)
+    wall_s: float = Field(0.0, ge=0)

@@ -1,0 +1,51 @@
+"""Bytes <-> models at the edge of every service, with size limits and `Error`s naming fields."""
+
+from __future__ import annotations
+
+import json
+from typing import Any, TypeVar
+
+from pydantic import BaseModel, TypeAdapter, ValidationError
+
+from schemas.errors import Error, ErrorCode
+
+T = TypeVar("T")
+
+MAX_PAYLOAD_BYTES = 1 << 20
+"""Refuse any single message over 1 MiB: nothing Dexlab sends legitimately is that large."""
+
+
+class WireError(Exception):
+    """Raised when a payload cannot become a model; carries the `Error` to reply with."""
+
+    def __init__(self, error: Error) -> None:
+        super().__init__(error.message)
+        self.error = error
+
+
+def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
+           max_bytes: int = MAX_PAYLOAD_BYTES) -> T:
+    """Validate `payload` (JSON) as `target`, or raise `WireError` with a precise `Error`."""
+    if payload is None or len(payload) == 0:
+        raise WireError(Error(code=ErrorCode.BAD_JSON, message="empty payload: send a JSON object"))
+    if len(payload) > max_bytes:
+        raise WireError(Error(code=ErrorCode.TOO_LARGE,
+                              message=f"payload of {len(payload)} bytes exceeds {max_bytes} bytes"))
+    try:
+        data = json.loads(payload)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise WireError(Error(code=ErrorCode.BAD_JSON, message=f"not JSON: {exc}")) from None
+    adapter = target if isinstance(target, TypeAdapter) else TypeAdapter(target)
+    try:
+        return adapter.validate_python(data)
+    except ValidationError as exc:
+        raise WireError(Error.from_validation(exc)) from None
+    except (ValueError, TypeError, RecursionError) as exc:
+        raise WireError(Error(code=ErrorCode.INVALID, message=str(exc)[:500])) from None
+
+
+def encode(obj: BaseModel | Any) -> bytes:
+    """JSON bytes of a model (or of a plain JSON-able value)."""
+    if isinstance(obj, BaseModel):
+        return obj.model_dump_json().encode()
+    return json.dumps(obj).encode()

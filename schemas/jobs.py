@@ -1,0 +1,89 @@
+"""Job specs (a discriminated union on `kind`), job status, progress events, control replies."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, TypeAdapter
+
+from schemas.base import Wire
+from schemas.es import EsPrimitiveJob, EsTableJob
+from schemas.novelty import NoveltyExploreJob, SomCalibrateJob
+
+JobSpec = Annotated[EsPrimitiveJob | EsTableJob | SomCalibrateJob | NoveltyExploreJob, Field(discriminator="kind")]
+"""Every job kind; a new kind is one more member here and one learner in orchestrator/."""
+
+JOB_SPEC = TypeAdapter(JobSpec)
+
+
+class JobState(StrEnum):
+    QUEUED = "queued"
+    RUNNING = "running"
+    DONE = "done"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+    @property
+    def final(self) -> bool:
+        return self in (JobState.DONE, JobState.FAILED, JobState.CANCELLED)
+
+
+class Progress(Wire):
+    """How far a job is, in units its learner chooses (generations, entries, pushes)."""
+
+    done: int = 0
+    total: int = 0
+    unit: str = "trials"
+    best: float | None = None
+    message: str = ""
+
+
+class JobStatus(Wire):
+    """What `jobs/{id}` answers."""
+
+    job_id: str
+    kind: str
+    name: str = ""
+    state: JobState
+    progress: Progress = Progress()
+    trials_done: int = 0
+    trials_failed: int = 0
+    trials_pending: int = 0
+    error: str | None = None
+    result: dict[str, Any] | None = None
+    created_at: float
+    updated_at: float
+
+
+class JobEvent(Wire):
+    """A progress event on `jobs/{id}/events`; `seq` orders the events of one job."""
+
+    job_id: str
+    seq: int
+    type: Literal["submitted", "started", "progress", "primitive", "done", "failed", "cancelled"]
+    state: JobState
+    progress: Progress = Progress()
+    message: str = ""
+    time: float
+    data: dict[str, Any] | None = None
+
+
+class SubmitReply(Wire):
+    job_id: str
+
+
+class JobsQuery(Wire):
+    """Filter for `jobs/list`."""
+
+    state: JobState | None = None
+    limit: int = Field(100, ge=1, le=10_000)
+
+
+class JobsList(Wire):
+    jobs: list[JobStatus]
+
+
+class CancelReply(Wire):
+    job_id: str
+    state: JobState

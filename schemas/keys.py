@@ -1,0 +1,99 @@
+"""Every zenoh key expression Dexlab uses, under one configurable prefix (ARCHITECTURE.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+DEFAULT_PREFIX = "dexlab/v1"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of the bus; build one per prefix and pass it around."""
+
+    prefix: str = DEFAULT_PREFIX
+
+    def _k(self, *parts: str) -> str:
+        return "/".join((self.prefix, *parts))
+
+    # jobs
+    @property
+    def submit(self) -> str:
+        return self._k("jobs", "submit")
+
+    @property
+    def jobs_list(self) -> str:
+        return self._k("jobs", "list")
+
+    def job(self, job_id: str) -> str:
+        return self._k("jobs", job_id)
+
+    def job_events(self, job_id: str) -> str:
+        return self._k("jobs", job_id, "events")
+
+    def job_cancel(self, job_id: str) -> str:
+        return self._k("jobs", job_id, "cancel")
+
+    @property
+    def all_job_status(self) -> str:
+        return self._k("jobs", "*")
+
+    @property
+    def all_job_events(self) -> str:
+        return self._k("jobs", "*", "events")
+
+    @property
+    def all_job_cancel(self) -> str:
+        return self._k("jobs", "*", "cancel")
+
+    # trials
+    @property
+    def lease(self) -> str:
+        return self._k("trials", "lease")
+
+    def trial_request(self, job_id: str, trial_id: str) -> str:
+        return self._k("trials", job_id, trial_id, "request")
+
+    def trial_result(self, job_id: str, trial_id: str) -> str:
+        return self._k("trials", job_id, trial_id, "result")
+
+    @property
+    def all_trial_requests(self) -> str:
+        return self._k("trials", "*", "*", "request")
+
+    @property
+    def all_trial_results(self) -> str:
+        return self._k("trials", "*", "*", "result")
+
+    # workers (liveliness)
+    def worker(self, worker_id: str) -> str:
+        return self._k("workers", worker_id)
+
+    @property
+    def all_workers(self) -> str:
+        return self._k("workers", "*")
+
+    def service(self, name: str, instance: str) -> str:
+        """Liveliness token of a running service (orchestrator, store, recorder)."""
+        return self._k("services", name, instance)
+
+    @property
+    def all_services(self) -> str:
+        return self._k("services", "**")
+
+    # store: one queryable per query kind
+    def store(self, op: str) -> str:
+        return self._k("store", op)
+
+    @property
+    def store_all(self) -> str:
+        return self._k("store", "*")
+
+    @staticmethod
+    def last(key: str, n: int = 1) -> str:
+        """The `n`-th chunk from the end of a concrete key (1 = last)."""
+        return str(key).split("/")[-n]
+
+
+STORE_OPS = ("put", "get", "list", "delete", "lookup")

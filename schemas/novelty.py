@@ -1,0 +1,327 @@
+"""Wire models of the novelty method (paper 002): the side-view pushing world, its trials, jobs,
+learned shapes and push primitives, and their store lookups.
+
+Conventions: the workspace is the vertical x-z plane (x right, z up, millimetres), seen by a
+camera looking along +y; angles are counter-clockwise as the camera sees them. Image points are
+pixels (u right, v down) as OpenCV and the paper's Table 1 give them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from schemas.base import Finite, JobSpecBase, TrialRequestBase, TrialResultBase, Wire
+
+Point = tuple[Finite, Finite]
+
+
+class ShapeSpec(Wire):
+    """A prism whose cross-section in the plane is a convex polygon (x, z mm, counter-clockwise).
+
+    The builder re-centres the polygon on its area centroid, so a pose is the centroid's.
+    """
+
+    name: str = Field("block", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")
+    polygon_mm: list[Point] = Field(
+        default_factory=lambda: [(13.0, -19.0), (13.0, 19.0), (-13.0, 19.0), (-13.0, -19.0)],
+        min_length=3, max_length=24)
+    depth_mm: Finite = Field(30.0, ge=5, le=200, description="Extent along the view axis.")
+    density_g_cm3: Finite = Field(0.6, gt=0, le=20, description="0.6: the probe's 18 g block.")
+    color: Literal["white", "yellow"] = "white"
+
+    @model_validator(mode="after")
+    def _convex_ccw(self) -> ShapeSpec:
+        pts = self.polygon_mm
+        n = len(pts)
+        crosses = []
+        for i in range(n):
+            (x0, z0), (x1, z1), (x2, z2) = pts[i], pts[(i + 1) % n], pts[(i + 2) % n]
+            crosses.append((x1 - x0) * (z2 - z1) - (z1 - z0) * (x2 - x1))
+        if min(crosses) <= 0:
+            raise ValueError("polygon_mm: give a convex polygon, counter-clockwise, no repeats")
+        xs = [p[0] for p in pts]
+        zs = [p[1] for p in pts]
+        if max(max(xs) - min(xs), max(zs) - min(zs)) > 150 or min(
+                max(xs) - min(xs), max(zs) - min(zs)) < 5:
+            raise ValueError("polygon_mm: the shape must be 5-150 mm across")
+        return self
+
+
+def regular_polygon(name: str, sides: int, radius_mm: float, **kw: object) -> ShapeSpec:
+    """A regular polygon standing on a face (a flat side at the bottom)."""
+    start = -math.pi / 2 - math.pi / sides
+    pts = [(radius_mm * math.cos(start + 2 * math.pi * k / sides),
+            radius_mm * math.sin(start + 2 * math.pi * k / sides)) for k in range(sides)]
+    return ShapeSpec(name=name, polygon_mm=pts, **kw)
+
+
+SHAPES: dict[str, ShapeSpec] = {
+    "block": ShapeSpec(),
+    "triangle": regular_polygon("triangle", 3, 23.0, color="yellow"),
+    "octagon": regular_polygon("octagon", 8, 19.0),
+    "pentagon": regular_polygon("pentagon", 5, 20.0, color="yellow"),
+}
+"""The paper's Figure 2 shapes: a 26x38 mm block, a triangle, a cylinder as an octagon, a pentagon."""
+
+
+class PushWorld(Wire):
+    """The finger, mat, camera and physics of the side-view workspace (section 3, Figure 5)."""
+
+    link_mm: tuple[Finite, Finite, Finite] = Field(
+        (75.0, 60.0, 40.0), description="Proximal to distal link lengths.")
+    tip_radius_mm: Finite = Field(6.0, gt=1, le=20)
+    base_x_mm: Finite = 0.0
+    image_width: int = Field(640, ge=160, le=1280)
+    image_height: int = Field(480, ge=120, le=960)
+    fovy_deg: Finite = Field(45.0, gt=10, lt=120)
+    camera_distance_mm: Finite = Field(200.0, gt=50, le=1000, description="Paper: about 20 cm.")
+    camera_height_mm: Finite = Field(70.0, gt=0, le=300, description="Paper: about 7 cm.")
+    mat_half_length_mm: Finite = Field(130.0, gt=20, le=1000)
+    friction_mat: Finite = Field(0.7, gt=0, le=3)
+    friction_object: Finite = Field(0.7, gt=0, le=3)
+    friction_finger: Finite = Field(0.2, gt=0, le=3)
+    timestep_s: Finite = Field(0.002, gt=0, le=0.005)
+    push_speed_mm_s: Finite = Field(50.0, gt=1, le=500, description="Probe: fast pushes tip.")
+    vision_period_s: Finite = Field(0.03, gt=0, le=0.5, description="Camera frame interval.")
+    penetration_mm: Finite = Field(8.0, ge=0, le=50, description="How far past the face point the "
+                                   "finger is commanded, so the servo presses on the face.")
+    approach_mm: Finite = Field(8.0, ge=0, le=100, description="Start this far off the face.")
+    max_push_s: Finite = Field(4.0, gt=0, le=60)
+
+
+class ObjectPose(Wire):
+    """The object's planar pose: its centroid (x, z mm) and orientation (deg, counter-clockwise)."""
+
+    x_mm: Finite = 0.0
+    z_mm: Finite = 19.0
+    theta_deg: Finite = 0.0
+
+
+class SomMap(Wire):
+    """A Kohonen map on a rows x cols lattice: each node pairs a fingertip pixel with joint angles."""
+
+    rows: int = Field(ge=2, le=64)
+    cols: int = Field(ge=2, le=64)
+    px: list[Point] = Field(min_length=4, max_length=4096)
+    q: list[tuple[Finite, Finite, Finite]] = Field(min_length=4, max_length=4096)
+    reach_px: Finite = Field(gt=0, description="A point farther than this from every node is "
+                             "outside the finger's workspace.")
+
+    @model_validator(mode="after")
+    def _sizes(self) -> SomMap:
+        if not len(self.px) == len(self.q) == self.rows * self.cols:
+            raise ValueError("px and q must each hold rows * cols nodes")
+        return self
+
+
+class KnownShape(Wire):
+    """A shape of the memory, as its polygon in the image, for matchShapes."""
+
+    key: str = Field(min_length=1, max_length=100)
+    vertices_px: list[Point] = Field(min_length=3, max_length=64)
+
+
+class Observation(Wire):
+    """What vision saw of the object in one frame (section 2.2); empty `vertices_px`: not found."""
+
+    vertices_px: list[tuple[float, float]] = Field(
+        default_factory=list, description="Counter-clockwise on screen, from the bottom-right.")
+    vertices_mm: list[tuple[float, float]] = Field(default_factory=list)
+    pose: ObjectPose | None = None
+    hu: list[float] = Field(default_factory=list, description="The seven Hu invariants.")
+    touches_border: bool = False
+
+    @property
+    def found(self) -> bool:
+        return bool(self.vertices_px)
+
+
+class ShapeMatch(Wire):
+    """The nearest known shape and its matchShapes distance (eq. 1); key None: a new shape."""
+
+    key: str | None = None
+    distance: float | None = None
+
+
+class SomBabbleRequest(TrialRequestBase):
+    """Motor babbling: hold each joint pose (rad) and look for the fingertip LED (section 2.1)."""
+
+    kind: Literal["som_babble"] = "som_babble"
+    world: PushWorld = PushWorld()
+    joints: list[tuple[Finite, Finite, Finite]] = Field(min_length=1, max_length=4000)
+
+
+class SomBabbleResult(TrialResultBase):
+    """The LEDs seen for each pose (None: not seen) and, for scoring, the true tip pixel."""
+
+    kind: Literal["som_babble"] = "som_babble"
+    tip_px: list[tuple[float, float] | None]
+    distal_px: list[tuple[float, float] | None]
+    true_tip_px: list[tuple[float, float]]
+    mm_per_px: float = Field(description="Image scale in the finger's plane.")
+
+
+PushOutcome = Literal["observed", "stopped", "unreachable", "no_movement", "lost"]
+
+
+class NoveltyPushRequest(TrialRequestBase):
+    """Place the object, look, and push face `face` at `ratio` through the SOM (section 2.4).
+
+    `face` None only observes. Workers hold no state: the start pose, the map and the shape
+    memory travel with every request.
+    """
+
+    kind: Literal["novelty_push"] = "novelty_push"
+    world: PushWorld = PushWorld()
+    shape: ShapeSpec = ShapeSpec()
+    start: ObjectPose = ObjectPose()
+    face: int | None = Field(None, ge=0, le=63)
+    ratio: Finite = Field(0.5, ge=0, le=1, description="0 and 1: the face's end points.")
+    som: SomMap | None = None
+    known_shapes: list[KnownShape] = Field(default_factory=list, max_length=256)
+    match_threshold: Finite = Field(0.1, ge=0, le=100)
+    stop_after_mm: Finite | None = Field(None, gt=0, le=500, description="End the push once "
+                                         "the object has moved this far (a partial primitive).")
+
+    @model_validator(mode="after")
+    def _needs_som(self) -> NoveltyPushRequest:
+        if self.face is not None and self.som is None:
+            raise ValueError("som: a push needs the SOM to move the fingertip")
+        return self
+
+
+class NoveltyPushResult(TrialResultBase):
+    """What vision saw before and after, the outcome (Figure 3), and the true poses for chaining."""
+
+    kind: Literal["novelty_push"] = "novelty_push"
+    before: Observation
+    after: Observation
+    match: ShapeMatch = ShapeMatch()
+    outcome: PushOutcome
+    moved: bool = False
+    rotation_deg: float = Field(0.0, description="Rotation tracked frame to frame by vision.")
+    target_px: tuple[float, float] | None = None
+    tip_path_px: list[tuple[float, float]] = Field(default_factory=list)
+    true_start: ObjectPose
+    true_end: ObjectPose
+
+
+class SomCalibrateJob(JobSpecBase):
+    """Babble, train the Kohonen map, measure its positioning error, store it (section 2.1)."""
+
+    kind: Literal["som_calibrate"] = "som_calibrate"
+    world: PushWorld = PushWorld()
+    samples: int = Field(600, ge=20, le=20_000)
+    batch: int = Field(150, ge=1, le=4000)
+    rows: int = Field(20, ge=2, le=64)
+    cols: int = Field(20, ge=2, le=64)
+    epochs: int = Field(40, ge=0, le=10_000)
+    test_points: int = Field(100, ge=0, le=4000)
+    base_range_deg: tuple[Finite, Finite] = (-75.0, 75.0)
+    flex_range_deg: tuple[Finite, Finite] = Field(
+        (0.0, 95.0), description="Middle and distal joints flex together (see the learner).")
+    table: str = Field("default", min_length=1, max_length=100)
+
+
+class NoveltyExploreJob(JobSpecBase):
+    """Explore each object by pushing its faces until bored (sections 2.3-2.4).
+
+    Objects are presented one after another ("wait for new object"); the shape memory persists.
+    """
+
+    kind: Literal["novelty_explore"] = "novelty_explore"
+    som_id: str = Field(min_length=1, max_length=200, description="The stored SOM primitive.")
+    world: PushWorld = PushWorld()
+    objects: list[ShapeSpec] = Field(default_factory=lambda: [ShapeSpec()], min_length=1,
+                                     max_length=32)
+    a: Finite = Field(0.01, ge=0, le=1, description="Eq. 3's a.")
+    b: Finite = Field(0.05, ge=-1, le=1, description="Eq. 3's b.")
+    face_boredom: Finite = Field(0.1, ge=0, le=1, description="A face below this is boring.")
+    object_boredom: Finite = Field(0.3, ge=0, le=1, description="Bored when eq. 2 falls below.")
+    merge_dot: Finite = Field(0.85, ge=-1, le=1, description="Eq. 12's threshold.")
+    match_threshold: Finite = Field(0.1, ge=0, le=100, description="matchShapes I3 above this: "
+                                    "a new shape.")
+    max_trials: int = Field(60, ge=1, le=10_000, description="Pushes per object at most.")
+    start_x_range_mm: tuple[Finite, Finite] = (-35.0, 35.0)
+    ratio_range: tuple[Finite, Finite] = (0.05, 0.95)
+    table: str = Field("default", min_length=1, max_length=100)
+
+
+class SomData(Wire):
+    """A trained kinematic map with its measured positioning error."""
+
+    kind: Literal["som"] = "som"
+    world: PushWorld
+    map: SomMap
+    samples_seen: int
+    error_px_median: float | None = None
+    error_px_p90: float | None = None
+    error_mm_median: float | None = None
+    nearest_sample_px_median: float | None = Field(
+        None, description="Baseline: the nearest babbled sample's pose, no map.")
+
+
+class ShapeData(Wire):
+    """A shape of the memory (eqs. 4-6, 11): vertices, face and object novelty, its primitives."""
+
+    kind: Literal["shape"] = "shape"
+    key: str
+    name: str = Field("", description="The object the learner met it as (for people only).")
+    vertices_px: list[tuple[float, float]]
+    hu: list[float]
+    face_novelty: list[float]
+    object_novelty: float
+    primitive_keys: list[str]
+    trials: int
+    bored: bool
+
+
+class PushPrimitiveData(Wire):
+    """A push primitive (eqs. 7-10): displacement Q, target points T, face index B, origin O."""
+
+    kind: Literal["push_primitive"] = "push_primitive"
+    shape_key: str
+    face: int
+    displacement: tuple[float, float, float] = Field(
+        description="[x, y, a]: the centroid's move over the object's size and the rotation "
+                    "over 180 deg, normalised to unit length.")
+    target_points: list[float]
+    origin: ObjectPose
+    shift_mm: tuple[float, float] = Field(description="The mean centroid move seen (x, z).")
+    rotation_deg: float = Field(description="The mean rotation seen.")
+
+
+class ShapeMatchQuery(Wire):
+    """Which stored shape is this? Give the polygon (pixels) or its seven Hu invariants."""
+
+    method: Literal["shape_match"] = "shape_match"
+    vertices_px: list[Point] | None = Field(None, min_length=3, max_length=256)
+    hu: list[Finite] | None = Field(None, min_length=7, max_length=7)
+    threshold: Finite = Field(0.1, ge=0, le=100)
+    table: str | None = None
+
+
+class ShapeMatchAnswer(Wire):
+    """The nearest stored shape (None above the threshold) and its distance."""
+
+    method: Literal["shape_match"] = "shape_match"
+    shape_id: str | None
+    distance: float | None
+    nearest_id: str | None = None
+
+
+class PushPrimitivesQuery(Wire):
+    """The push primitives learned for a stored shape."""
+
+    method: Literal["push_primitives"] = "push_primitives"
+    shape_id: str = Field(min_length=1, max_length=200)
+
+
+class PushPrimitivesAnswer(Wire):
+    method: Literal["push_primitives"] = "push_primitives"
+    shape_id: str
+    primitive_ids: list[str]
+    primitives: list[PushPrimitiveData]

@@ -1,0 +1,1 @@
+"""Long-running services besides the orchestrator: the primitive store, the recorder, the router."""

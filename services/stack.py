@@ -1,0 +1,156 @@
+"""Start and stop a whole Dexlab stack: router, orchestrator, store, recorder and N workers.
+
+`dexlab up`, `dexlab demo` and the tests all use it. Each service is its own process
+(`python -m dexlab <service> ...`); the router may instead live in this process (the embedded
+default). Stopping sends SIGTERM, waits, then SIGKILLs whatever is left.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from client.bus import BusTimeout, DexlabError, open_session, request
+from schemas.jobs import JobsList, JobsQuery
+from schemas.keys import DEFAULT_ENDPOINT, Keys
+from schemas.store import ListQuery, PrimitiveList
+from services.router import open_router
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Stack:
+    """A running set of Dexlab processes on one data directory."""
+
+    data_dir: Path
+    endpoint: str = DEFAULT_ENDPOINT
+    workers: int = 1
+    prefix: str = "dexlab/v1"
+    router_in_process: bool = True
+    config_file: Path | None = None
+    log_dir: Path | None = None
+    procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    router: zenoh.Session | None = None
+
+    @property
+    def keys(self) -> Keys:
+        return Keys(self.prefix)
+
+    def _spawn(self, name: str, *args: str) -> subprocess.Popen:
+        cmd = [sys.executable, "-m", "dexlab", *args]
+        if self.config_file:
+            cmd += ["--config", str(self.config_file)]
+        log_dir = self.log_dir or self.data_dir / "logs"
+        log_dir.mkdir(parents=True, exist_ok=True)
+        out = (log_dir / f"{name}.log").open("ab")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env,
+                                start_new_session=True)
+        out.close()
+        self.procs[name] = proc
+        return proc
+
+    def _common(self) -> list[str]:
+        return ["--connect", self.endpoint, "--prefix", self.prefix]
+
+    def start_router(self) -> None:
+        if self.router_in_process:
+            self.router = open_router([self.endpoint], self.config_file)
+        else:
+            self._spawn("router", "router", "--listen", self.endpoint)
+
+    def start_orchestrator(self) -> subprocess.Popen:
+        return self._spawn("orchestrator", "orchestrator", *self._common(),
+                           "--data", str(self.data_dir))
+
+    def start_store(self) -> subprocess.Popen:
+        return self._spawn("store", "store", *self._common(), "--data", str(self.data_dir))
+
+    def start_recorder(self) -> subprocess.Popen:
+        return self._spawn("recorder", "recorder", *self._common(), "--data", str(self.data_dir))
+
+    def start_worker(self, name: str | None = None, kinds: list[str] | None = None
+                     ) -> subprocess.Popen:
+        name = name or f"worker-{sum(n.startswith('worker') for n in self.procs) + 1}"
+        extra = ["--kinds", ",".join(kinds)] if kinds else []
+        return self._spawn(name, "worker", *self._common(), *extra)
+
+    def start(self, timeout: float = 60.0) -> Stack:
+        """Start everything and wait until the services answer and the workers are alive."""
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        self.start_router()
+        self.start_store()
+        self.start_orchestrator()
+        self.start_recorder()
+        for _ in range(self.workers):
+            self.start_worker()
+        self.wait_ready(timeout)
+        return self
+
+    def wait_ready(self, timeout: float = 60.0, workers: int | None = None) -> None:
+        """Block until orchestrator and store answer and `workers` workers hold tokens."""
+        want = self.workers if workers is None else workers
+        deadline = time.monotonic() + timeout
+        with open_session(self.endpoint, config_file=self.config_file) as s:
+            while True:
+                dead = [n for n, p in self.procs.items() if p.poll() is not None]
+                if dead:
+                    raise RuntimeError(f"{dead} exited during start-up; see {self.data_dir}/logs")
+                try:
+                    request(s, self.keys.jobs_list, JobsQuery(limit=1), JobsList, timeout=1.0)
+                    request(s, self.keys.store("list"), ListQuery(limit=1), PrimitiveList,
+                            timeout=1.0)
+                    alive = list(s.liveliness().get(self.keys.all_workers, timeout=1.0))
+                    recorder = list(s.liveliness().get(self.keys.service("recorder", "*"),
+                                                       timeout=1.0))
+                    if sum(r.ok is not None for r in alive) >= want and (
+                            "recorder" not in self.procs or any(r.ok for r in recorder)):
+                        return
+                except (BusTimeout, DexlabError):
+                    pass
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"stack not ready after {timeout} s; logs in "
+                                       f"{self.data_dir}/logs")
+                time.sleep(0.2)
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        """Send `sig` to one service (tests use SIGKILL and SIGSTOP)."""
+        self.procs[name].send_signal(sig)
+        if sig in (signal.SIGKILL, signal.SIGTERM):
+            self.procs[name].wait(timeout=10)
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """SIGTERM every process, wait for them, SIGKILL stragglers, close the router."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                try:
+                    p.send_signal(signal.SIGCONT)
+                    p.terminate()
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        self.procs.clear()
+        if self.router is not None:
+            self.router.close()
+            self.router = None
+
+    def __enter__(self) -> Stack:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

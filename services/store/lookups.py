@@ -1,0 +1,37 @@
+"""The store's one lookup interface: a handler per lookup method, over a read-only table view.
+
+Each method's algorithm lives in a module named for it (ES table interpolation, DMP rollout,
+shape match); this module only registers them by the query's `method`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+from schemas.errors import Error, ErrorCode
+from schemas.store import LookupAnswer, LookupQuery, Primitive
+
+
+class PrimitiveReader(Protocol):
+    """What a lookup may read: primitives by id or by kind/table."""
+
+    def get(self, primitive_id: str) -> Primitive | None: ...
+
+    def list(self, kind: str | None = None, table: str | None = None,
+             job_id: str | None = None, limit: int = 100_000) -> list[Primitive]: ...
+
+
+class LookupFailed(Exception):
+    """A lookup that cannot be answered; the store replies with its `Error`."""
+
+    def __init__(self, message: str, field: str | None = None,
+                 code: ErrorCode = ErrorCode.INVALID) -> None:
+        super().__init__(message)
+        self.error = Error(code=code, message=message, field=field)
+
+
+LookupHandler = Callable[[LookupQuery, PrimitiveReader], LookupAnswer]
+
+LOOKUPS: dict[str, LookupHandler] = {}
+"""Handlers by `query.method`; one line per method registers it."""

@@ -1,0 +1,42 @@
+"""Fixtures: a free loopback port per test, and real Dexlab stacks on it (router + processes)."""
+
+from __future__ import annotations
+
+import os
+import socket
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from services.stack import Stack  # noqa: E402
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def stack_factory(tmp_path: Path, endpoint: str) -> Iterator:
+    """Build stacks on this test's port; every one is stopped when the test ends."""
+    made: list[Stack] = []
+
+    def make(workers: int = 1, start: bool = True, **kw) -> Stack:
+        st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=workers,
+                   prefix=kw.pop("prefix", "dexlab/test"), **kw)
+        made.append(st)
+        return st.start() if start else st
+
+    yield make
+    for st in made:
+        st.stop()

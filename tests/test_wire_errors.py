@@ -1,0 +1,93 @@
+"""Malformed payloads on every queryable get an `Error` naming the problem; services go on."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from client import Client, DexlabError
+from schemas.errors import ErrorCode
+from schemas.es import EsPrimitiveJob
+
+BAD_PAYLOADS = [
+    (b"not json at all", ErrorCode.BAD_JSON),
+    (b"", ErrorCode.BAD_JSON),
+    (b"[1, 2, 3]", ErrorCode.INVALID),
+    (json.dumps({"kind": "no_such_kind"}).encode(), ErrorCode.INVALID),
+    (b"{" + b'"a": 1,' * 200_000 + b'"b": 2}', ErrorCode.TOO_LARGE),
+]
+
+
+@pytest.fixture(scope="module")
+def bare_stack(tmp_path_factory: pytest.TempPathFactory):
+    """Router, orchestrator, store and recorder; no workers needed to answer queries."""
+    from services.stack import Stack
+    from tests.conftest import free_port
+
+    st = Stack(data_dir=tmp_path_factory.mktemp("data"),
+               endpoint=f"tcp/127.0.0.1:{free_port()}", workers=0, prefix="dexlab/test").start()
+    yield st
+    st.stop()
+
+
+@pytest.fixture
+def dx(bare_stack):
+    with Client(connect=bare_stack.endpoint, prefix=bare_stack.prefix, timeout=5) as c:
+        yield c
+
+
+def _queryables(keys) -> list[str]:
+    return [keys.submit, keys.jobs_list, keys.lease, keys.job_cancel("j-missing"),
+            *(keys.store(op) for op in ("put", "get", "list", "delete", "lookup"))]
+
+
+@pytest.mark.parametrize(("payload", "code"), BAD_PAYLOADS)
+def test_every_queryable_answers_malformed_payloads_with_an_error(dx, payload, code):
+    for key in _queryables(dx.keys):
+        if key.endswith("cancel"):
+            continue  # cancel reads no payload; an unknown job is tested below
+        if payload in (b"", b'{"kind": "no_such_kind"}') and key.endswith("list"):
+            continue  # for a list, no payload means no filter and any kind is a fine filter
+        with pytest.raises(DexlabError) as err:
+            dx.send_raw(key, payload)
+        assert err.value.code == code, (key, err.value)
+    # ... and everything still serves.
+    assert dx.jobs() == []
+    assert dx.store.list() == []
+
+
+def test_wrong_types_name_the_field(dx):
+    bad = EsPrimitiveJob().model_dump(mode="json")
+    bad["goal"]["pose"] = ["a", 0, 0, 0, 0, 0]
+    with pytest.raises(DexlabError) as err:
+        dx.send_raw(dx.keys.submit, json.dumps(bad).encode())
+    assert err.value.code == ErrorCode.INVALID
+    assert err.value.error.field == "es_primitive.goal.pose.0"
+
+
+def test_nan_and_out_of_range_values_are_refused(dx):
+    spec = EsPrimitiveJob().model_dump(mode="json")
+    spec["optimizer"]["sigma0"] = -1.0
+    with pytest.raises(DexlabError) as err:
+        dx.send_raw(dx.keys.submit, json.dumps(spec).encode())
+    assert "sigma0" in (err.value.error.field or "")
+    spec = EsPrimitiveJob().model_dump(mode="json")
+    spec["weights"] = [float("nan")] * 10
+    with pytest.raises(DexlabError) as err:
+        dx.send_raw(dx.keys.submit, json.dumps(spec).encode())  # json emits NaN literally
+    assert err.value.code == ErrorCode.INVALID
+    assert "weights" in (err.value.error.field or "")
+
+
+def test_unknown_job_and_primitive_are_not_found(dx):
+    with pytest.raises(DexlabError) as err:
+        dx.job("j-nope").status()
+    assert err.value.code == ErrorCode.NOT_FOUND
+    with pytest.raises(DexlabError) as err:
+        dx.job("j-nope").cancel()
+    assert err.value.code == ErrorCode.NOT_FOUND
+    with pytest.raises(DexlabError) as err:
+        dx.store.get("nope")
+    assert err.value.code == ErrorCode.NOT_FOUND
+    assert err.value.error.field == "id"

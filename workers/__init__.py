@@ -1,0 +1,1 @@
+"""Stateless simulation workers: MuJoCo scenes, controllers, sensing, one executor per trial kind."""

@@ -1,0 +1,1 @@
+"""Controllers over plain arrays and MuJoCo data: PID, damped-least-squares IK, virtual springs."""

@@ -1,0 +1,284 @@
+"""One grasp-and-move run of the Allegro-like hand under u_c = u_m + u_g (Solak & Jamone, III).
+
+A run places the fingertips on the given contact points (the paper's human-placed grasp),
+activates the springs with gravity off (rest lengths ramped from 1 to l_k), turns gravity on
+(the arm lifting the object off the table), then drives a reference virtual-frame trajectory:
+each fingertip target is the reference frame applied to the tip's pose in the start frame
+(contacts assumed fixed), IK gives joint references on a few waypoints, PID tracks them and the
+springs (with or without adaptive stiffness) keep the grasp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from workers.control.ik import TipIk
+from workers.control.pid import JointPid
+from workers.control.springs import (
+    AdaptiveStiffness,
+    balanced_force_targets,
+    grasp_torques,
+    rest_lengths,
+    spring_forces,
+    virtual_frame,
+)
+from workers.scenes.allegro_hand import (
+    OBJECT_CENTRE_M,
+    TIP_RADIUS_M,
+    HandModel,
+    fingertip_forces,
+)
+from workers.sensing.force_noise import ForceSensorNoise
+
+NOMINAL_POSTURE = np.tile([0.0, -0.3, 0.5, 0.6], 4)
+"""The IK's null-space posture (rad): a mild curl away from every joint limit."""
+
+PENETRATION_M = 0.0005
+"""Tips are placed this far inside the surface so the contacts exist at activation."""
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Controller and sensing settings of one run (SI units; stiffness in N/m)."""
+
+    stiffness: float = 400.0
+    adaptive_gain: float = 0.0
+    """K_k in (N/m) per N per control step; 0 is static stiffness."""
+    target_stiffness: float = 400.0
+    """The per-finger force setpoints are the springs' forces at this stiffness (balanced)."""
+    k_max_factor: float = 5.0
+    l_k: float = 0.9
+    kp: float = 1.5
+    ki: float = 2.0
+    kd: float = 0.05
+    integral_limit: float = 0.05
+    force_sigma_n: float = 0.02
+    force_bias_n: float = 0.01
+    activate_s: float = 0.3
+    settle_s: float = 0.5
+    hold_s: float = 1.0
+    waypoint_hz: float = 20.0
+    record_hz: float = 30.0
+    trace_hz: float = 25.0
+    contact_loss_s: float = 0.1
+    """A tip out of contact longer than this breaks 'intact'."""
+    drop_m: float = 0.02
+    """The object sinking this far below its start counts as dropped."""
+
+
+@dataclass
+class RunRecord:
+    """What a run measured: the virtual frame, forces, stiffness and the grasp's fate."""
+
+    times: np.ndarray
+    frames: np.ndarray
+    """(T, 9): position and the first two rotation axes of the virtual frame, at record_hz."""
+    trace_times: np.ndarray
+    forces: np.ndarray
+    """(T', 4): measured (noisy) fingertip force magnitudes (N), at trace_hz."""
+    stiffness: np.ndarray
+    start_frame: np.ndarray
+    final_frame: np.ndarray
+    final_object: np.ndarray
+    """Object centre and first two axes at the end (true pose, for reference)."""
+    start_object: np.ndarray
+    force_targets: np.ndarray
+    stable: bool
+    intact: bool
+    steps: int
+    lost_contact_s: np.ndarray = field(default_factory=lambda: np.zeros(4))
+
+
+def encode_frame(p: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """The 9-number pose of section III: position, then the rotation's x and y axes."""
+    return np.concatenate([p, rot[:, 0], rot[:, 1]])
+
+
+def decode_frames(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (T, 3) and rotations (T, 3, 3) from 9-number poses, re-orthonormalised.
+
+    The x axis is normalised, y is made orthogonal to it (Gram-Schmidt) and z = x cross y.
+    """
+    frames = np.atleast_2d(frames)
+    x = frames[:, 3:6] / np.linalg.norm(frames[:, 3:6], axis=1, keepdims=True)
+    y = frames[:, 6:9] - np.sum(frames[:, 6:9] * x, axis=1, keepdims=True) * x
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    z = np.cross(x, y)
+    return frames[:, :3], np.stack([x, y, z], axis=2)
+
+
+def rotation_error(r_a: np.ndarray, r_b: np.ndarray) -> float:
+    """The angle (rad) of the rotation between two rotation matrices."""
+    c = (np.trace(r_a.T @ r_b) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def steps_needed(duration_s: float, settings: RunSettings, timestep_s: float) -> int:
+    """How many mj_step calls a run of a `duration_s` motion takes (for step budgets)."""
+    s = settings
+    return sum(round(x / timestep_s) for x in (s.activate_s, s.settle_s, duration_s, s.hold_s))
+
+
+class VsfRun:
+    """Runs grasps and motions on one compiled hand (a worker caches one per object)."""
+
+    def __init__(self, hand: HandModel) -> None:
+        self.hand = hand
+        self.model = hand.model
+        self.data = mujoco.MjData(hand.model)
+        self.ik = TipIk(hand.model, hand.tip_sites, hand.qpos_adr, hand.dof_adr)
+        self._jac = np.zeros((3, hand.model.nv))
+        self._gravity = hand.model.opt.gravity.copy()
+
+    def place(self, contacts: np.ndarray, object_offset: np.ndarray) -> np.ndarray:
+        """Put the object at the default centre + offset and the tips on `contacts` (object
+        frame, m); returns the joint references that hold the tips there."""
+        m, d, h = self.model, self.data, self.hand
+        mujoco.mj_resetData(m, d)
+        centre = np.asarray(OBJECT_CENTRE_M) + object_offset
+        d.qpos[h.object_qpos:h.object_qpos + 3] = centre
+        d.qpos[h.object_qpos + 3:h.object_qpos + 7] = [1, 0, 0, 0]
+        normals = np.zeros_like(contacts)
+        normals[:, 0] = np.sign(contacts[:, 0])
+        targets = centre + contacts + normals * (TIP_RADIUS_M - PENETRATION_M)
+        q = self.ik.solve(targets, NOMINAL_POSTURE, NOMINAL_POSTURE, iterations=100)
+        d.qpos[h.qpos_adr] = q
+        mujoco.mj_forward(m, d)
+        return q
+
+    def tips(self) -> np.ndarray:
+        """Current fingertip positions (4, 3)."""
+        return self.data.site_xpos[self.hand.tip_sites].copy()
+
+    def _jacobians(self) -> np.ndarray:
+        out = np.empty((len(self.hand.tip_sites), 3, self.model.nv))
+        for i, site in enumerate(self.hand.tip_sites):
+            mujoco.mj_jacSite(self.model, self.data, self._jac, None, int(site))
+            out[i] = self._jac
+        return out
+
+    def run(self, contacts: np.ndarray, object_offset: np.ndarray, reference_times: np.ndarray,
+            reference: np.ndarray, settings: RunSettings, rng: np.random.Generator,
+            relative: bool = False) -> RunRecord:
+        """Grasp, then follow `reference` (T, 9) virtual frames at `reference_times` (s).
+
+        With `relative`, the reference is a motion in the hand frame (a translation of the frame's
+        origin and a rotation about it; the first row is the identity) applied to the observed
+        start frame, as an operator moving the object does.
+        """
+        m, d, h, s = self.model, self.data, self.hand, settings
+        dt = m.opt.timestep
+        q_ref0 = self.place(contacts, object_offset)
+        tips0 = self.tips()
+        p_o0 = tips0.mean(axis=0)
+        full_rest = np.linalg.norm(p_o0 - tips0, axis=1)
+        final_rest = rest_lengths(tips0, p_o0, s.l_k)
+        k0 = np.full(4, s.stiffness)
+        stiff = AdaptiveStiffness(k0, balanced_force_targets(tips0, p_o0, s.target_stiffness,
+                                                             s.l_k),
+                                  s.adaptive_gain, s.k_max_factor * max(s.stiffness, 1.0))
+        nj = h.nj
+        pid = JointPid(np.full(nj, s.kp), np.full(nj, s.ki), np.full(nj, s.kd),
+                       np.full(nj, s.integral_limit))
+        noise = ForceSensorNoise(s.force_sigma_n, s.force_bias_n, rng)
+        steps = 0
+        q_ref = q_ref0
+
+        def control(adapt: bool, rest: np.ndarray) -> np.ndarray:
+            tips = d.site_xpos[h.tip_sites]
+            p_o = tips.mean(axis=0)
+            true_f = fingertip_forces(h, d)
+            mags = np.linalg.norm(noise.read(true_f), axis=1)
+            k = stiff.update(mags) if adapt else stiff.stiffness
+            f_g = spring_forces(tips, p_o, k, rest)
+            u_g = grasp_torques(self._jacobians(), f_g)[h.dof_adr]
+            u_m = pid(d.qpos[h.qpos_adr], d.qvel[h.dof_adr], q_ref, dt)
+            d.ctrl[:] = np.clip(u_m + u_g, -h.torque_limits, h.torque_limits)
+            return true_f, mags
+
+        m.opt.gravity[:] = 0.0
+        n_act = max(1, round(s.activate_s / dt))
+        try:
+            for i in range(n_act):
+                ramp = min(1.0, (i + 1) / n_act)
+                control(False, full_rest + ramp * (final_rest - full_rest))
+                mujoco.mj_step(m, d)
+            steps += n_act
+        finally:
+            m.opt.gravity[:] = self._gravity
+        for _ in range(round(s.settle_s / dt)):
+            control(False, final_rest)
+            mujoco.mj_step(m, d)
+            steps += 1
+
+        p_start, r_start = virtual_frame(self.tips())
+        start_frame = encode_frame(p_start, r_start)
+        obj_start = self._object_frame()
+        ref_p, ref_r = decode_frames(reference)
+        if relative:
+            ref_p = p_start + ref_p - ref_p[0]
+            ref_r = np.einsum("tij,jk->tik", ref_r, r_start)
+        # Contacts fixed in the reference frame: each commanded tip keeps its start-frame pose.
+        r0_inv = ref_r[0].T if not relative else r_start.T
+        p0 = ref_p[0] if not relative else p_start
+        tips_ref0 = self.ik.tips_and_jacobians(q_ref0)[0]
+        local = (tips_ref0 - p0) @ r0_inv.T
+        duration = float(reference_times[-1] - reference_times[0])
+        n_way = max(2, int(np.ceil(duration * s.waypoint_hz)) + 1)
+        way_t = np.linspace(reference_times[0], reference_times[-1], n_way)
+        way_p = np.column_stack([np.interp(way_t, reference_times, ref_p[:, j]) for j in range(3)])
+        idx = np.clip(np.searchsorted(reference_times, way_t), 0, len(reference_times) - 1)
+        way_r = ref_r[idx]
+        way_tips = way_p[:, None, :] + np.einsum("wij,fj->wfi", way_r, local)
+        q_way = self.ik.solve_path(way_tips, q_ref0, NOMINAL_POSTURE)
+        q_way[0] = q_ref0
+
+        total = round(duration / dt) + round(s.hold_s / dt)
+        step_t = np.minimum(np.arange(total + 1) * dt, duration) + way_t[0]
+        pos = np.interp(step_t, way_t, np.arange(n_way))
+        lo = np.minimum(pos.astype(int), n_way - 2)
+        frac = (pos - lo)[:, None]
+        q_steps = q_way[lo] * (1 - frac) + q_way[lo + 1] * frac
+        rec_every = max(1, round(1.0 / (s.record_hz * dt)))
+        trace_every = max(1, round(1.0 / (s.trace_hz * dt)))
+        times, frames, t_times, t_forces, t_stiff = [], [], [], [], []
+        out_of_contact = np.zeros(4)
+        longest = np.zeros(4)
+        z0 = obj_start[2]
+        dropped = False
+        for i in range(total + 1):
+            q_ref = q_steps[i]
+            true_f, mags = control(True, final_rest)
+            if i % rec_every == 0:
+                p, r = virtual_frame(d.site_xpos[h.tip_sites])
+                times.append(i * dt)
+                frames.append(encode_frame(p, r))
+            if i % trace_every == 0:
+                t_times.append(i * dt)
+                t_forces.append(mags)
+                t_stiff.append(stiff.stiffness.copy())
+            touching = np.linalg.norm(true_f, axis=1) > 1e-3
+            out_of_contact = np.where(touching, 0.0, out_of_contact + dt)
+            longest = np.maximum(longest, out_of_contact)
+            if d.xpos[h.object_body][2] < z0 - s.drop_m:
+                dropped = True
+                break
+            if i < total:
+                mujoco.mj_step(m, d)
+                steps += 1
+        p_end, r_end = virtual_frame(self.tips())
+        intact = (not dropped) and bool(np.all(longest <= s.contact_loss_s))
+        return RunRecord(
+            times=np.array(times), frames=np.array(frames), trace_times=np.array(t_times),
+            forces=np.array(t_forces), stiffness=np.array(t_stiff), start_frame=start_frame,
+            final_frame=encode_frame(p_end, r_end), final_object=self._object_frame(),
+            start_object=obj_start, force_targets=stiff.targets.copy(), stable=not dropped,
+            intact=intact, steps=steps, lost_contact_s=longest)
+
+    def _object_frame(self) -> np.ndarray:
+        """The object's true centre and first two axes (9 numbers)."""
+        b = self.hand.object_body
+        return encode_frame(self.data.xpos[b].copy(), self.data.xmat[b].reshape(3, 3).copy())

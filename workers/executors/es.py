@@ -1,0 +1,151 @@
+"""The `es_trial` executor: one virtual-finger command from the cached grasp (section 2.2).
+
+A trial restores the post-grasp state (chaining commands without restoring lets the object
+creep, FACTS.md), maps command x through the virtual-finger table to 16 joint deltas, ramps
+the servo targets over 0.2 s, settles until the object is still (at most 1 s), and perceives
+with the request's seeded noise. A drop is a valid, very bad result, not an error.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import ClassVar
+
+import mujoco
+import numpy as np
+
+from schemas.es import EsTrialRequest, EsTrialResult
+from workers.executors.base import StepBudgetExceeded, TrialFailed
+from workers.grasp import STATE, Grasp, grasp, scene_hash, tip_forces
+from workers.scenes.es_scene import EsModel
+from workers.sensing.es_noise import perceive, pose_change
+
+RAMP_S = 0.2
+SETTLE_MAX_S = 1.0
+CHECK_STEPS = 10
+STILL_MM_S = 2.0
+STILL_DEG_S = 2.0
+"""The object counts as still below 2 mm/s and 2 deg/s (the tracker's noise is 0.5 mm, 0.5 deg)."""
+DROP_MM = 50.0
+"""Farther than this from its grasp pose the object has left the hand: stop, report a drop."""
+
+
+@dataclass
+class Motion:
+    """What one servo-target move did: steps taken, peak tip forces, whether the object left."""
+
+    steps: int
+    peak_forces: np.ndarray
+    dropped: bool
+
+
+def _check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Raise TrialFailed if the physics went unstable (MuJoCo warned, or the state is not finite)."""
+    bad = [mujoco.mjtWarning(i).name for i, w in enumerate(data.warning) if w.number > 0]
+    if bad or not np.isfinite(data.qpos).all():
+        raise TrialFailed(f"unstable physics: warnings {bad or 'none'}, finite qpos "
+                          f"{bool(np.isfinite(data.qpos).all())}")
+
+
+def move(es: EsModel, data: mujoco.MjData, target: np.ndarray, step_budget: int,
+         origin: np.ndarray, peak: np.ndarray) -> Motion:
+    """Ramp the servo targets from their current values to `target` over RAMP_S, then settle.
+
+    `origin` is the object's reference position (m) for drop detection; `peak` the tip forces
+    seen so far (the FSR hysteresis remembers them). Raises StepBudgetExceeded past the budget.
+    """
+    m = es.model
+    dt = m.opt.timestep
+    n_ramp = max(1, round(RAMP_S / dt))
+    n_settle = round(SETTLE_MAX_S / dt)
+    start = data.ctrl[es.actuators].copy()
+    peak = peak.copy()
+    steps = 0
+
+    def advance(n: int) -> None:
+        nonlocal steps, peak
+        if steps + n > step_budget:
+            raise StepBudgetExceeded(f"needs more than the step budget of {step_budget} steps")
+        mujoco.mj_step(m, data, n)
+        steps += n
+        peak = np.maximum(peak, tip_forces(es, data))
+
+    for i in range(1, n_ramp + 1):
+        data.ctrl[es.actuators] = start + (i / n_ramp) * (target - start)
+        advance(1)
+    _check(m, data)
+    oq, ov = es.object_qpos, es.object_dof
+    for _ in range(0, n_settle, CHECK_STEPS):
+        advance(CHECK_STEPS)
+        _check(m, data)
+        if np.linalg.norm(data.qpos[oq:oq + 3] - origin) * 1000.0 > DROP_MM:
+            return Motion(steps, peak, dropped=True)
+        lin = np.linalg.norm(data.qvel[ov:ov + 3]) * 1000.0
+        ang = np.degrees(np.linalg.norm(data.qvel[ov + 3:ov + 6]))
+        if lin < STILL_MM_S and ang < STILL_DEG_S:
+            break
+    return Motion(steps, peak, dropped=False)
+
+
+def held(forces: np.ndarray) -> bool:
+    """Whether the object is still pinched: the thumb and at least one finger press on it."""
+    return bool(forces[0] > 0 and forces[1:].sum() > 0)
+
+
+class EsTrialExecutor:
+    """Runs `es_trial` requests; keeps one MjData per cached scene (no job state)."""
+
+    kind: ClassVar[str] = "es_trial"
+    max_scenes: ClassVar[int] = 32
+
+    def __init__(self) -> None:
+        self._data: OrderedDict[str, mujoco.MjData] = OrderedDict()
+
+    def _scratch(self, key: str, g: Grasp) -> mujoco.MjData:
+        """This executor's MjData for a scene, made once per scene hash."""
+        if key not in self._data:
+            self._data[key] = mujoco.MjData(g.es.model)
+            if len(self._data) > self.max_scenes:
+                self._data.popitem(last=False)
+        self._data.move_to_end(key)
+        return self._data[key]
+
+    def run(self, request: EsTrialRequest) -> EsTrialResult:
+        """Execute one command from the post-grasp state and perceive (section 2.2, p(x))."""
+        t0 = time.perf_counter()
+        try:
+            g = grasp(request.scene)
+        except ValueError as e:
+            raise TrialFailed(f"cannot grasp this scene: {e}") from e
+        es = g.es
+        x = np.asarray(request.command, dtype=float)
+        if x.size != es.vf.shape[1]:
+            raise TrialFailed(f"command has {x.size} numbers; the scene's virtual-finger table "
+                              f"expects {es.vf.shape[1]}")
+        m = es.model
+        d = self._scratch(scene_hash(request.scene), g)
+        mujoco.mj_setState(m, d, g.state, STATE)
+        d.warning.number[:] = 0
+        lo, hi = m.actuator_ctrlrange[es.actuators].T
+        target = np.clip(g.ctrl + es.vf @ x, lo, hi)
+        motion = move(es, d, target, request.step_budget, g.object_pos, g.forces)
+        mujoco.mj_forward(m, d)
+        oq = es.object_qpos
+        pose = pose_change(g.object_pos, g.object_quat, d.qpos[oq:oq + 3], d.qpos[oq + 3:oq + 7])
+        forces = tip_forces(es, d)
+        rng = np.random.default_rng(request.seed)
+        return EsTrialResult(
+            perception=perceive(pose, forces, motion.peak_forces, request.noise, rng).tolist(),
+            true_perception=np.concatenate([pose, forces]).tolist(),
+            hand_config=g.hand_config.tolist(),
+            grasp_forces=g.forces.tolist(),
+            dropped=motion.dropped or not held(forces),
+            sim_steps=motion.steps,
+            wall_s=time.perf_counter() - t0,
+        )
+
+    def example_request(self) -> EsTrialRequest:
+        """A small valid request: a slight close of both virtual fingers on the default box."""
+        return EsTrialRequest(command=[0.0, 0.02, 0.0, 0.0, 0.02, 0.0], seed=1)

@@ -1,0 +1,1 @@
+"""MuJoCo scenes built with MjSpec: the Utah/MIT-like hand, grasped objects, the ES scene."""

@@ -1,0 +1,78 @@
+"""The ES scene: the hand, one object and the solver settings that hold a fingertip grasp.
+
+Settings (FACTS.md, hand probes): elliptic friction cone, impratio 10 and 10 noslip iterations
+hold the grasp; MuJoCo's defaults (pyramidal cone, impratio 1, no noslip) drop it within seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from schemas.es import EsScene
+from workers.scenes.objects import OBJECT_BODY, OBJECT_GEOM, OBJECT_JOINT, add_object
+from workers.scenes.utah_hand import build_hand, joint_names, tip_names, vf_matrix, vf_table
+
+
+def contact_params(torsional: float) -> dict:
+    """Geom contact settings shared by fingertips and objects (condim 4: torsional friction)."""
+    return dict(condim=4, friction=[1.0, torsional, 0.0001], solref=[0.02, 1.0],
+                solimp=[0.9, 0.95, 0.001, 0.5, 2.0])
+
+
+@dataclass(frozen=True)
+class EsModel:
+    """A compiled ES scene with the indices a trial needs."""
+
+    model: mujoco.MjModel
+    joint_qpos: np.ndarray
+    """qpos address of each of the 16 hand joints, in `joint_names()` order."""
+    actuators: np.ndarray
+    tip_geoms: np.ndarray
+    object_body: int
+    object_geom: int
+    object_qpos: int
+    """Address of the object's free-joint qpos (3 position + 4 quaternion)."""
+    object_dof: int
+    vf: np.ndarray
+    """Command-to-joint-delta matrix of the scene's virtual-finger table (16 x len(x))."""
+
+
+def build_spec(scene: EsScene) -> mujoco.MjSpec:
+    """The MjSpec of a scene (export it with `.to_xml()` to look at it in MuJoCo's viewer)."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "es_scene"
+    opt = spec.option
+    opt.timestep = scene.timestep_s
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = 10.0
+    opt.noslip_iterations = 10
+    opt.iterations = 100
+    contact = contact_params(scene.hand.torsional_friction)
+    build_hand(spec, scene.hand, contact=contact)
+    add_object(spec, scene.object, [0.0, 0.0, -0.09], contact=contact)
+    return spec
+
+
+def compile_scene(scene: EsScene) -> EsModel:
+    """Compile a scene and gather its indices."""
+    model = build_spec(scene).compile()
+    joints = joint_names()
+    jid = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joints]
+    obj_joint = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, OBJECT_JOINT)
+    return EsModel(
+        model=model,
+        joint_qpos=np.array([model.jnt_qposadr[j] for j in jid]),
+        actuators=np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n)
+                            for n in joints]),
+        tip_geoms=np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n)
+                            for n in tip_names()]),
+        object_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, OBJECT_BODY),
+        object_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, OBJECT_GEOM),
+        object_qpos=int(model.jnt_qposadr[obj_joint]),
+        object_dof=int(model.jnt_dofadr[obj_joint]),
+        vf=vf_matrix(vf_table(scene.hand), joints),
+    )

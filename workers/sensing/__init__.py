@@ -1,0 +1,1 @@
+"""Sensor models: what a trial's sensors would read, noise included."""
