@@ -1,4 +1,4 @@
-"""Dexlab's client library: `Client`, `JobHandle`, and the `DexlabError` a server's `Error` becomes."""
+"""Dexlab's client library: `Client`, `JobHandle`, and `DexlabError` (a server's `Error`)."""
 
 from client.bus import BusTimeout, DexlabError
 from client.client import Client, JobHandle, StoreClient

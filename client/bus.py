@@ -104,7 +104,8 @@ def serve(session: zenoh.Session, key: str, handler: Handler) -> zenoh.Queryable
             _reply_error(query, exc.error)
         except Exception as exc:  # a service must outlive any handler bug
             log.error("handler for %s failed: %s", key, traceback.format_exc())
-            _reply_error(query, Error(code=ErrorCode.INTERNAL, message=f"{type(exc).__name__}: {exc}"))
+            _reply_error(query, Error(code=ErrorCode.INTERNAL,
+                                      message=f"{type(exc).__name__}: {exc}"))
 
     return session.declare_queryable(key, on_query)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import queue
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -64,19 +65,25 @@ class JobHandle:
         return self.client._request(self.client.keys.job_cancel(self.id), None, CancelReply,
                                     timeout)
 
-    def events(self, timeout: float | None = None) -> Iterator[JobEvent]:
-        """Progress events as they arrive, until the job ends (or `timeout` s of silence)."""
+    @contextmanager
+    def _event_inbox(self) -> Iterator[queue.Queue[JobEvent]]:
+        """Subscribe to this job's events for the duration of a `with` block."""
         inbox: queue.Queue[JobEvent] = queue.Queue()
 
         def on_event(sample: zenoh.Sample) -> None:
-            try:
+            with suppress(WireError):
                 inbox.put(decode(JobEvent, sample.payload.to_bytes()))
-            except WireError:
-                pass
 
         sub = self.client.session.declare_subscriber(self.client.keys.job_events(self.id),
                                                      on_event)
         try:
+            yield inbox
+        finally:
+            sub.undeclare()
+
+    def events(self, timeout: float | None = None) -> Iterator[JobEvent]:
+        """Progress events as they arrive, until the job ends (or `timeout` s of silence)."""
+        with self._event_inbox() as inbox:
             status = self.status()
             if status.state.final:
                 return
@@ -92,50 +99,46 @@ class JobHandle:
                 yield event
                 if event.state.final:
                     return
-        finally:
-            sub.undeclare()
+
+    def _status_while_waiting(self, last: JobStatus | None) -> JobStatus | None:
+        """The status, or `last` while the orchestrator is unreachable (restarting)."""
+        try:
+            return self.status()
+        except BusTimeout:
+            return last
 
     def wait(self, timeout: float | None = None, progress: bool = False,
              poll_s: float = 0.5) -> JobStatus:
         """Block until the job ends; with `progress`, a progress bar fed by its events."""
         deadline = None if timeout is None else time.monotonic() + timeout
         bar = tqdm(desc=self.id, unit="step", dynamic_ncols=True) if progress else None
-        inbox: queue.Queue[JobEvent] = queue.Queue()
-
-        def on_event(sample: zenoh.Sample) -> None:
-            try:
-                inbox.put(decode(JobEvent, sample.payload.to_bytes()))
-            except WireError:
-                pass
-
-        sub = self.client.session.declare_subscriber(self.client.keys.job_events(self.id),
-                                                     on_event)
         try:
-            status = self.status()
-            while not status.state.final:
-                if deadline is not None and time.monotonic() > deadline:
-                    raise BusTimeout(Error(code=ErrorCode.TIMEOUT,
-                                           message=f"job {self.id} still {status.state} after "
-                                                   f"{timeout} s"))
-                try:
-                    event = inbox.get(timeout=poll_s)
-                except queue.Empty:
-                    status = self.status()
-                    continue
-                if bar is not None:
-                    p = event.progress
-                    if p.total:
-                        bar.total = p.total
-                        bar.unit = p.unit
-                        bar.n = p.done
-                    best = f" best={p.best:.3g}" if p.best is not None else ""
-                    bar.set_postfix_str(f"{p.message}{best}"[:60], refresh=False)
-                    bar.refresh()
-                if event.state.final:
-                    status = self.status()
-            return status
+            with self._event_inbox() as inbox:
+                status = self._status_while_waiting(None)
+                while status is None or not status.state.final:
+                    if deadline is not None and time.monotonic() > deadline:
+                        state = status.state if status else "unreachable"
+                        raise BusTimeout(Error(code=ErrorCode.TIMEOUT,
+                                               message=f"job {self.id} still {state} after "
+                                                       f"{timeout} s"))
+                    try:
+                        event = inbox.get(timeout=poll_s)
+                    except queue.Empty:
+                        status = self._status_while_waiting(status)
+                        continue
+                    if bar is not None:
+                        p = event.progress
+                        if p.total:
+                            bar.total = p.total
+                            bar.unit = p.unit
+                            bar.n = p.done
+                        best = f" best={p.best:.3g}" if p.best is not None else ""
+                        bar.set_postfix_str(f"{p.message}{best}"[:60], refresh=False)
+                        bar.refresh()
+                    if event.state.final:
+                        status = self._status_while_waiting(status)
+                return status
         finally:
-            sub.undeclare()
             if bar is not None:
                 bar.close()
 

@@ -160,6 +160,15 @@ def cmd_schemas(args: argparse.Namespace) -> None:
     print(f"wrote {len(paths)} JSON Schemas to {args.dir}")
 
 
+def cmd_secure(args: argparse.Namespace) -> None:
+    from services.security import init_profile
+
+    profile = init_profile(args.dir, args.host or None, args.prefix)
+    for service, path in profile.configs().items():
+        print(f"{service:13s} {path}")
+    print(f"CA certificate: {profile.ca}  (copy each role's config and the CA to its machine)")
+
+
 def run_dir(base: Path) -> Path:
     """A fresh `runs/<time>/` directory."""
     out = base / datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -249,6 +258,14 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("schemas", help="write the JSON Schema of every wire model")
     p.add_argument("dir", type=Path)
     p.set_defaults(fn=cmd_schemas)
+    p = sub.add_parser("secure", help="generate the secure profile: TLS, passwords, ACL")
+    p.add_argument("op", choices=["init"])
+    p.add_argument("dir", type=Path)
+    p.add_argument("--host", action="append", metavar="NAME_OR_IP",
+                   help="a name or address the router is reached by (repeatable; default "
+                        "localhost, 127.0.0.1, router)")
+    p.add_argument("--prefix", default=DEFAULT_PREFIX)
+    p.set_defaults(fn=cmd_secure)
     p = sub.add_parser("demo", help="learn a small ES table on the embedded stack, end to end")
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--out", type=Path, default=Path("runs"))

@@ -65,10 +65,9 @@ class Scheduler:
             return None
         job_id = best[2]
         q = self._jobs[job_id]
-        for i, (trial_id, kind) in enumerate(q.pending):
-            if kind in kinds:
-                del q.pending[i]
-                break
+        i = next(i for i, (_, kind) in enumerate(q.pending) if kind in kinds)
+        trial_id = q.pending[i][0]
+        del q.pending[i]
         key = (job_id, trial_id)
         attempt = attempts.get(key, 0) + 1
         self._leases[key] = LeaseInfo(worker_id, now + lease_s.get(job_id, 30.0), attempt)

@@ -168,7 +168,8 @@ class Orchestrator:
             return self._status(self._row(parts[1]))
         if len(parts) == 3 and parts[2] == "cancel":
             return self._cancel(parts[1])
-        raise DexlabError(Error(code=ErrorCode.NOT_FOUND, message=f"no such job API: {query.key_expr}"))
+        raise DexlabError(Error(code=ErrorCode.NOT_FOUND,
+                                message=f"no such job API: {query.key_expr}"))
 
     def _row(self, job_id: str) -> JobRow:
         row = self.db.job(job_id)
@@ -196,7 +197,8 @@ class Orchestrator:
         try:
             learner = cls.create(spec, primitives)
         except (ValueError, KeyError) as exc:
-            raise DexlabError(Error(code=ErrorCode.INVALID, message=f"cannot start job: {exc}")) from None
+            raise DexlabError(Error(code=ErrorCode.INVALID,
+                                    message=f"cannot start job: {exc}")) from None
         job_id = "j-" + uuid.uuid4().hex[:12]
         with self.lock:
             job = _Active(job_id, spec, learner)
@@ -325,12 +327,16 @@ class Orchestrator:
             log.error("learner of %s failed: %s", job.row_id, traceback.format_exc())
             self._end(job, JobState.FAILED, f"learner error: {type(exc).__name__}: {exc}", c)
             return
+        budget = job.spec.trial_step_budget
         for ask in asks:
             job.seq += 1
-            body = ask.request.model_dump_json()
-            self.db.insert_trial(c, job.row_id, ask.key, ask.request.kind, body, job.seq)
-            job.requests[ask.key] = ask.request
-            self.sched.add(job.row_id, ask.key, ask.request.kind)
+            req = ask.request
+            if req.step_budget > budget:  # the job's budget caps every trial it asks for
+                req = req.model_copy(update={"step_budget": budget})
+            body = req.model_dump_json()
+            self.db.insert_trial(c, job.row_id, ask.key, req.kind, body, job.seq)
+            job.requests[ask.key] = req
+            self.sched.add(job.row_id, ask.key, req.kind)
             self._outgoing.append((self.keys.trial_request(job.row_id, ask.key), body.encode()))
         for prim in primitives:
             record = Primitive(
@@ -343,7 +349,8 @@ class Orchestrator:
             self._event(job, "primitive", JobState.RUNNING, progress,
                         message=record.id, data={"primitive_id": record.id})
         stalled = not done and not asks and not job.requests
-        fields: dict[str, Any] = dict(checkpoint=job.learner.state(), progress=progress.model_dump(),
+        fields: dict[str, Any] = dict(checkpoint=job.learner.state(),
+                                      progress=progress.model_dump(),
                                       trials_done=job.trials_done, trials_failed=job.trials_failed,
                                       consecutive_failures=job.consecutive_failures)
         if done and not job.finishing:
@@ -358,7 +365,9 @@ class Orchestrator:
         """Finish a job (done, failed or cancelled): persist, announce, drop its leases."""
         self.sched.remove_job(job.row_id)
         self.active.pop(job.row_id, None)
-        fields: dict[str, Any] = {"state": state, "event_seq": job.event_seq + 1}
+        fields: dict[str, Any] = {"state": state, "event_seq": job.event_seq + 1,
+                                  "trials_done": job.trials_done,
+                                  "trials_failed": job.trials_failed}
         if state != JobState.DONE:
             fields["error"] = message
         if c is None:
@@ -430,8 +439,9 @@ class Orchestrator:
         """Write learned primitives to the store; keep them in the outbox until acknowledged."""
         for primitive_id, _job_id, payload in self.db.outbox():
             try:
-                request(self.session, self.keys.store("put"), Primitive.model_validate_json(payload),
-                        PutReply, timeout=self.cfg.store_timeout_s)
+                request(self.session, self.keys.store("put"),
+                        Primitive.model_validate_json(payload), PutReply,
+                        timeout=self.cfg.store_timeout_s)
             except DexlabError as exc:
                 log.warning("store put of %s failed (%s); will retry", primitive_id, exc)
                 self._store_backoff_until = time.time() + 1.0

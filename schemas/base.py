@@ -35,6 +35,9 @@ class JobSpecBase(Wire):
     lease_s: float = Field(
         30.0, gt=0, le=3600, description="How long a worker may hold one trial before re-issue."
     )
+    trial_step_budget: int = Field(
+        200_000, ge=1, le=50_000_000, description="Each trial's budget of mj_step calls."
+    )
 
 
 class TrialRequestBase(Wire):

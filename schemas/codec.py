@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from typing import Any, TypeVar
 
 from pydantic import BaseModel, TypeAdapter, ValidationError
@@ -23,6 +24,19 @@ class WireError(Exception):
         self.error = error
 
 
+def _non_finite(data: Any) -> str | None:
+    """The dotted path of the first NaN or infinity in parsed JSON (json reads `NaN`, `1e999`)."""
+    todo: list[tuple[Any, str]] = [(data, "")]
+    while todo:
+        value, path = todo.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            return path or "payload"
+        if isinstance(value, dict | list):
+            items = value.items() if isinstance(value, dict) else enumerate(value)
+            todo.extend(reversed([(v, f"{path}.{k}" if path else str(k)) for k, v in items]))
+    return None
+
+
 def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
            max_bytes: int = MAX_PAYLOAD_BYTES) -> T:
     """Validate `payload` (JSON) as `target`, or raise `WireError` with a precise `Error`."""
@@ -35,6 +49,13 @@ def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
         data = json.loads(payload)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise WireError(Error(code=ErrorCode.BAD_JSON, message=f"not JSON: {exc}")) from None
+    except RecursionError:
+        raise WireError(Error(code=ErrorCode.BAD_JSON,
+                              message="JSON nested too deeply: flatten the message")) from None
+    bad = _non_finite(data)
+    if bad is not None:
+        raise WireError(Error(code=ErrorCode.INVALID, field=bad,
+                              message=f"{bad}: must be a finite number (got NaN or infinity)"))
     adapter = target if isinstance(target, TypeAdapter) else TypeAdapter(target)
     try:
         return adapter.validate_python(data)

@@ -59,23 +59,43 @@ class HandSpec(Wire):
     )
     finger_spacing_mm: Finite = Field(20.0, gt=0, le=80, description="Between finger bases.")
     hand_width_mm: Finite = Field(
-        110.0, gt=30, le=300, description="Thumb base to finger row, across the object."
+        160.0, gt=30, le=300, description="Thumb base to finger row, across the object."
     )
     thumb_offset_mm: Finite = Field(
         0.0, ge=-80, le=80, description="Thumb base along the finger row (0: facing the middle)."
     )
     abduction_tilt_deg: Finite = Field(
-        0.0, ge=0, le=90, description="Abduction axes tilted from the opposition axis toward "
+        60.0, ge=0, le=90, description="Abduction axes tilted from the opposition axis toward "
         "the finger's length (0: along the opposition axis, 90: along the finger)."
     )
-    link_lengths_mm: tuple[Finite, Finite, Finite] = (45.0, 30.0, 25.0)
+    link_lengths_mm: tuple[Finite, Finite, Finite] = (50.0, 35.0, 30.0)
     tip_radius_mm: Finite = Field(8.0, gt=1, le=30)
     torsional_friction: Finite = Field(
-        0.005, ge=0, le=0.05, description="Fingertip spin friction (m), MuJoCo's friction[1]."
+        0.001, ge=0, le=0.05, description="Fingertip spin friction (m), MuJoCo's friction[1]."
     )
-    squeeze_rad: Finite = Field(
-        0.08, gt=0, le=0.6, description="Grasp closure past first contact (MCP angle)."
+    grasp_depth_mm: Finite = Field(
+        65.0, gt=20, le=250, description="Object centre (and fingertip contacts) below the palm."
     )
+    squeeze_mm: Finite = Field(
+        6.0, gt=0, le=30, description="Servo targets put each tip this far past first contact."
+    )
+
+
+class FixtureSpec(Wire):
+    """A hexagonal hole for the insertion task (section 3.1), sized and placed from the peg.
+
+    The hole fits the grasped hexagonal prism with `clearance_mm` on every flat; after the grasp
+    its axis stands `offset_mm` from the peg's axis and its top `gap_mm` below the peg's bottom.
+    """
+
+    shape: Literal["hex_hole"] = "hex_hole"
+    clearance_mm: Finite = Field(1.0, gt=0, le=20, description="Gap per flat, peg to hole.")
+    depth_mm: Finite = Field(15.0, gt=1, le=100)
+    wall_mm: Finite = Field(10.0, gt=1, le=50)
+    offset_mm: tuple[Finite, Finite] = (0.0, 0.0)
+    gap_mm: Finite = Field(4.0, ge=0, le=50)
+    yaw_deg: Finite = Field(0.0, ge=-30, le=30, description="Hole turned about the vertical.")
+    friction: Finite = Field(0.3, gt=0, le=2, description="Sliding friction of the hole's walls.")
 
 
 class EsScene(Wire):
@@ -84,6 +104,15 @@ class EsScene(Wire):
     hand: HandSpec = HandSpec()
     object: ObjectSpec = ObjectSpec()
     timestep_s: Finite = Field(0.002, gt=0, le=0.01)
+    fixture: FixtureSpec | None = Field(
+        None, description="A hole to insert the object into (needs a hex_prism object)."
+    )
+
+    @model_validator(mode="after")
+    def _fixture_fits(self) -> EsScene:
+        if self.fixture is not None and self.object.shape != "hex_prism":
+            raise ValueError("fixture: the hexagonal hole takes a hex_prism object")
+        return self
 
 
 class EsTrialRequest(TrialRequestBase):

@@ -8,10 +8,13 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, TypeAdapter
 
 from schemas.base import Wire
+from schemas.dmp import DmpDemonstrateJob, DmpReproduceJob
 from schemas.es import EsPrimitiveJob, EsTableJob
 from schemas.novelty import NoveltyExploreJob, SomCalibrateJob
 
-JobSpec = Annotated[EsPrimitiveJob | EsTableJob | SomCalibrateJob | NoveltyExploreJob, Field(discriminator="kind")]
+JobSpec = Annotated[EsPrimitiveJob | EsTableJob | SomCalibrateJob | NoveltyExploreJob
+                    | DmpDemonstrateJob | DmpReproduceJob,
+                    Field(discriminator="kind")]
 """Every job kind; a new kind is one more member here and one learner in orchestrator/."""
 
 JOB_SPEC = TypeAdapter(JobSpec)

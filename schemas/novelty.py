@@ -64,7 +64,7 @@ SHAPES: dict[str, ShapeSpec] = {
     "octagon": regular_polygon("octagon", 8, 19.0),
     "pentagon": regular_polygon("pentagon", 5, 20.0, color="yellow"),
 }
-"""The paper's Figure 2 shapes: a 26x38 mm block, a triangle, a cylinder as an octagon, a pentagon."""
+"""Figure 2's shapes: a 26x38 mm block, a triangle, a cylinder as an octagon, a pentagon."""
 
 
 class PushWorld(Wire):
@@ -101,8 +101,10 @@ class ObjectPose(Wire):
 
 
 class SomMap(Wire):
-    """A Kohonen map on a rows x cols lattice: each node pairs a fingertip pixel with joint angles."""
+    """A Kohonen map on a rows x cols lattice; each node pairs a tip pixel with joint angles."""
 
+    curl: Literal[1, -1] = Field(1, description="The flexion sign it was babbled with: 1 curls "
+                                 "the tip toward +x (for pushes to the right), -1 toward -x.")
     rows: int = Field(ge=2, le=64)
     cols: int = Field(ge=2, le=64)
     px: list[Point] = Field(min_length=4, max_length=4096)
@@ -147,17 +149,31 @@ class ShapeMatch(Wire):
 
 
 class SomBabbleRequest(TrialRequestBase):
-    """Motor babbling: hold each joint pose (rad) and look for the fingertip LED (section 2.1)."""
+    """Motor babbling: hold each joint pose (rad) and look for the fingertip LED (section 2.1).
+
+    Given `targets_px` and `som` instead, the poses come from the map (its positioning test).
+    """
 
     kind: Literal["som_babble"] = "som_babble"
     world: PushWorld = PushWorld()
-    joints: list[tuple[Finite, Finite, Finite]] = Field(min_length=1, max_length=4000)
+    joints: list[tuple[Finite, Finite, Finite]] = Field(default_factory=list, max_length=4000)
+    targets_px: list[Point] = Field(default_factory=list, max_length=4000)
+    som: SomMap | None = None
+
+    @model_validator(mode="after")
+    def _one_of(self) -> SomBabbleRequest:
+        if bool(self.joints) == bool(self.targets_px):
+            raise ValueError("give joint poses or target pixels, not both or neither")
+        if self.targets_px and self.som is None:
+            raise ValueError("som: target pixels need the map that reaches them")
+        return self
 
 
 class SomBabbleResult(TrialResultBase):
     """The LEDs seen for each pose (None: not seen) and, for scoring, the true tip pixel."""
 
     kind: Literal["som_babble"] = "som_babble"
+    joints: list[tuple[float, float, float]] = Field(description="The poses held.")
     tip_px: list[tuple[float, float] | None]
     distal_px: list[tuple[float, float] | None]
     true_tip_px: list[tuple[float, float]]
@@ -182,7 +198,7 @@ class NoveltyPushRequest(TrialRequestBase):
     ratio: Finite = Field(0.5, ge=0, le=1, description="0 and 1: the face's end points.")
     som: SomMap | None = None
     known_shapes: list[KnownShape] = Field(default_factory=list, max_length=256)
-    match_threshold: Finite = Field(0.1, ge=0, le=100)
+    match_threshold: Finite = Field(0.05, ge=0, le=100)
     stop_after_mm: Finite | None = Field(None, gt=0, le=500, description="End the push once "
                                          "the object has moved this far (a partial primitive).")
 
@@ -221,8 +237,8 @@ class SomCalibrateJob(JobSpecBase):
     epochs: int = Field(40, ge=0, le=10_000)
     test_points: int = Field(100, ge=0, le=4000)
     base_range_deg: tuple[Finite, Finite] = (-75.0, 75.0)
-    flex_range_deg: tuple[Finite, Finite] = Field(
-        (0.0, 95.0), description="Middle and distal joints flex together (see the learner).")
+    flex_deg: Finite = Field(95.0, gt=0, le=120, description="Middle and distal joints flex "
+                             "together, by up to this much either way (see the learner).")
     table: str = Field("default", min_length=1, max_length=100)
 
 
@@ -242,8 +258,8 @@ class NoveltyExploreJob(JobSpecBase):
     face_boredom: Finite = Field(0.1, ge=0, le=1, description="A face below this is boring.")
     object_boredom: Finite = Field(0.3, ge=0, le=1, description="Bored when eq. 2 falls below.")
     merge_dot: Finite = Field(0.85, ge=-1, le=1, description="Eq. 12's threshold.")
-    match_threshold: Finite = Field(0.1, ge=0, le=100, description="matchShapes I3 above this: "
-                                    "a new shape.")
+    match_threshold: Finite = Field(0.05, ge=0, le=100, description="Eq. 1 (matchShapes I1) "
+                                    "above this, or another vertex count: a new shape.")
     max_trials: int = Field(60, ge=1, le=10_000, description="Pushes per object at most.")
     start_x_range_mm: tuple[Finite, Finite] = (-35.0, 35.0)
     ratio_range: tuple[Finite, Finite] = (0.05, 0.95)
@@ -255,13 +271,17 @@ class SomData(Wire):
 
     kind: Literal["som"] = "som"
     world: PushWorld
-    map: SomMap
+    maps: list[SomMap] = Field(min_length=1, max_length=2, description="One per curl sign.")
     samples_seen: int
     error_px_median: float | None = None
     error_px_p90: float | None = None
     error_mm_median: float | None = None
     nearest_sample_px_median: float | None = Field(
         None, description="Baseline: the nearest babbled sample's pose, no map.")
+
+    def map_for(self, curl: int) -> SomMap:
+        """The map babbled with this curl sign (the first map if there is only one)."""
+        return next((m for m in self.maps if m.curl == curl), self.maps[0])
 
 
 class ShapeData(Wire):
@@ -300,8 +320,14 @@ class ShapeMatchQuery(Wire):
     method: Literal["shape_match"] = "shape_match"
     vertices_px: list[Point] | None = Field(None, min_length=3, max_length=256)
     hu: list[Finite] | None = Field(None, min_length=7, max_length=7)
-    threshold: Finite = Field(0.1, ge=0, le=100)
+    threshold: Finite = Field(0.05, ge=0, le=100)
     table: str | None = None
+
+    @model_validator(mode="after")
+    def _one_of(self) -> ShapeMatchQuery:
+        if (self.vertices_px is None) == (self.hu is None):
+            raise ValueError("give exactly one of vertices_px and hu")
+        return self
 
 
 class ShapeMatchAnswer(Wire):

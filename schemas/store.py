@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from pydantic import Field, TypeAdapter
 
 from schemas.base import Wire
+from schemas.dmp import DmpPrimitiveData, DmpRolloutAnswer, DmpRolloutQuery
 from schemas.es import EsLookupAnswer, EsLookupQuery, EsPrimitiveData
 from schemas.novelty import (
     PushPrimitiveData,
@@ -18,9 +19,15 @@ from schemas.novelty import (
     SomData,
 )
 
-PrimitiveData = Annotated[EsPrimitiveData | SomData | ShapeData | PushPrimitiveData, Field(discriminator="kind")]
-LookupQuery = Annotated[EsLookupQuery | ShapeMatchQuery | PushPrimitivesQuery, Field(discriminator="method")]
-LookupAnswer = Annotated[EsLookupAnswer | ShapeMatchAnswer | PushPrimitivesAnswer, Field(discriminator="method")]
+PrimitiveData = Annotated[EsPrimitiveData | SomData | ShapeData | PushPrimitiveData
+                          | DmpPrimitiveData,
+                          Field(discriminator="kind")]
+LookupQuery = Annotated[EsLookupQuery | ShapeMatchQuery | PushPrimitivesQuery
+                        | DmpRolloutQuery,
+                        Field(discriminator="method")]
+LookupAnswer = Annotated[EsLookupAnswer | ShapeMatchAnswer | PushPrimitivesAnswer
+                         | DmpRolloutAnswer,
+                         Field(discriminator="method")]
 
 PRIMITIVE_DATA = TypeAdapter(PrimitiveData)
 LOOKUP_QUERY = TypeAdapter(LookupQuery)

@@ -7,11 +7,21 @@ from typing import Annotated
 from pydantic import Field, TypeAdapter
 
 from schemas.base import Finite, Wire
+from schemas.dmp import DmpDemoRequest, DmpDemoResult, DmpExecRequest, DmpExecResult
 from schemas.es import EsTrialRequest, EsTrialResult
-from schemas.novelty import NoveltyPushRequest, NoveltyPushResult, SomBabbleRequest, SomBabbleResult
+from schemas.novelty import (
+    NoveltyPushRequest,
+    NoveltyPushResult,
+    SomBabbleRequest,
+    SomBabbleResult,
+)
 
-TrialRequest = Annotated[EsTrialRequest | SomBabbleRequest | NoveltyPushRequest, Field(discriminator="kind")]
-TrialResult = Annotated[EsTrialResult | SomBabbleResult | NoveltyPushResult, Field(discriminator="kind")]
+TrialRequest = Annotated[EsTrialRequest | SomBabbleRequest | NoveltyPushRequest
+                         | DmpDemoRequest | DmpExecRequest,
+                         Field(discriminator="kind")]
+TrialResult = Annotated[EsTrialResult | SomBabbleResult | NoveltyPushResult
+                        | DmpDemoResult | DmpExecResult,
+                        Field(discriminator="kind")]
 
 TRIAL_REQUEST = TypeAdapter(TrialRequest)
 TRIAL_RESULT = TypeAdapter(TrialResult)

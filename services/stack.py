@@ -37,6 +37,7 @@ class Stack:
     prefix: str = "dexlab/v1"
     router_in_process: bool = True
     config_file: Path | None = None
+    configs: dict[str, Path] = field(default_factory=dict)
     log_dir: Path | None = None
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     router: zenoh.Session | None = None
@@ -45,10 +46,15 @@ class Stack:
     def keys(self) -> Keys:
         return Keys(self.prefix)
 
+    def config_for(self, role: str) -> Path | None:
+        """The zenoh config of a role (router, worker, client...): its own, else the shared one."""
+        return self.configs.get(role, self.config_file)
+
     def _spawn(self, name: str, *args: str) -> subprocess.Popen:
         cmd = [sys.executable, "-m", "dexlab", *args]
-        if self.config_file:
-            cmd += ["--config", str(self.config_file)]
+        config = self.config_for(args[0])
+        if config:
+            cmd += ["--config", str(config)]
         log_dir = self.log_dir or self.data_dir / "logs"
         log_dir.mkdir(parents=True, exist_ok=True)
         out = (log_dir / f"{name}.log").open("ab")
@@ -64,7 +70,7 @@ class Stack:
 
     def start_router(self) -> None:
         if self.router_in_process:
-            self.router = open_router([self.endpoint], self.config_file)
+            self.router = open_router([self.endpoint], self.config_for("router"))
         else:
             self._spawn("router", "router", "--listen", self.endpoint)
 
@@ -100,7 +106,7 @@ class Stack:
         """Block until orchestrator and store answer and `workers` workers hold tokens."""
         want = self.workers if workers is None else workers
         deadline = time.monotonic() + timeout
-        with open_session(self.endpoint, config_file=self.config_file) as s:
+        with self._client_session(deadline) as s:
             while True:
                 dead = [n for n, p in self.procs.items() if p.poll() is not None]
                 if dead:
@@ -121,6 +127,16 @@ class Stack:
                     raise TimeoutError(f"stack not ready after {timeout} s; logs in "
                                        f"{self.data_dir}/logs")
                 time.sleep(0.2)
+
+    def _client_session(self, deadline: float) -> zenoh.Session:
+        """A client session, retried until `deadline` while a router process starts listening."""
+        while True:
+            try:
+                return open_session(self.endpoint, config_file=self.config_for("client"))
+            except zenoh.ZError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
         """Send `sig` to one service (tests use SIGKILL and SIGSTOP)."""

@@ -11,7 +11,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from services.stack import Stack  # noqa: E402
+from services.stack import Stack
 
 
 def free_port() -> int:

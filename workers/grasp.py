@@ -1,14 +1,16 @@
 """A deterministic fingertip (precision) grasp of the ES scene's object, cached by scene hash.
 
-Recipe (FACTS.md, hand probes): place the object where the thumb and middle fingertips meet it,
-close every finger with gravity off (servo targets ramped over 0.6 s from 0.3 rad short of
-first contact to `squeeze_rad` past it, then held 0.4 s), switch gravity on and let the grasp
-sag for 0.5 s. The joint angles at the end are the hand configuration j of section 2.2.
+Recipe (FACTS.md, hand probes): put the object's centre `grasp_depth_mm` below the palm; for
+each finger find (planar IK, PIP = DIP) the posture whose tip touches the object at that depth;
+close every finger with gravity off (servo targets ramped over 0.6 s from 0.2 rad of MCP short of
+first contact to `squeeze_mm` past it, then held 0.4 s), switch gravity on and let the grasp sag for
+0.5 s. The joint angles at the end are the hand configuration j of section 2.2.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -17,13 +19,10 @@ import numpy as np
 
 from schemas.es import EsScene
 from workers.scenes.es_scene import EsModel, compile_scene
-from workers.scenes.objects import object_half_width
-from workers.scenes.utah_hand import FINGERS
+from workers.scenes.objects import object_half_width, place_fixture
+from workers.scenes.utah_hand import FINGERS, flexion_ik
 
-DIP_PIP_RATIO = 0.5
-"""Closing synergy: MCP = s, PIP = DIP = 0.5 s (the last two flexion joints stay equal)."""
-
-OPEN_RAD = 0.3
+OPEN_RAD = 0.2
 RAMP_S, HOLD_S, SAG_S = 0.6, 0.4, 0.5
 CACHE_SIZE = 32
 
@@ -54,39 +53,16 @@ def scene_hash(scene: EsScene) -> str:
 
 
 def tip_forces(es: EsModel, data: mujoco.MjData) -> np.ndarray:
-    """Normal force each fingertip exerts on the object (N), summed over its contacts.
-
-    With the elliptic cone the first row of a contact's constraint force is its normal force
-    in the contact frame (what mj_contactForce returns), read here for all contacts at once.
-    """
-    out = np.zeros(len(es.tip_geoms))
-    n = data.ncon
-    if n == 0:
-        return out
-    geom = data.contact.geom[:n]
-    adr = data.contact.efc_address[:n]
-    other = np.where(geom[:, 0] == es.object_geom, geom[:, 1], geom[:, 0])
-    hit = ((geom[:, 0] == es.object_geom) | (geom[:, 1] == es.object_geom)) & (adr >= 0)
-    for k, g in enumerate(es.tip_geoms):
-        sel = hit & (other == g)
-        out[k] = data.efc_force[adr[sel]].sum()
-    return out
+    """Normal force at each fingertip (N), FINGERS order, from the tips' touch sensors."""
+    return data.sensordata[es.touch].copy()
 
 
-def _set_fingers(es: EsModel, data: mujoco.MjData, s: np.ndarray) -> None:
-    """Put each finger at closing-synergy value s (abduction 0)."""
-    q = np.zeros((len(FINGERS), 4))
-    q[:, 1] = s
-    q[:, 2:] = DIP_PIP_RATIO * s[:, None]
-    data.qpos[es.joint_qpos] = q.ravel()
-
-
-def _first_root(f, lo: float, hi: float, iters: int = 40) -> float:
+def _first_root(f, lo: float, hi: float, step: float, iters: int = 20) -> float:
     """The first value where f turns negative on [lo, hi] (coarse scan, then bisection)."""
-    grid = np.arange(lo, hi, 0.05)
+    grid = np.arange(lo, hi, step)
     signs = [f(v) > 0 for v in grid]
     if not signs[0] or all(signs):
-        raise ValueError("the fingers cannot reach this object (no contact in the joint range)")
+        raise ValueError("the fingers cannot reach this object at this grasp depth")
     k = signs.index(False)
     lo, hi = grid[k - 1], grid[k]
     for _ in range(iters):
@@ -95,34 +71,40 @@ def _first_root(f, lo: float, hi: float, iters: int = 40) -> float:
     return 0.5 * (lo + hi)
 
 
-def contact_synergy(es: EsModel, data: mujoco.MjData, half_width: float) -> np.ndarray:
-    """Place the object between the tips and find each finger's synergy value at first touch."""
-    m = es.model
-    tip_r = m.geom_size[es.tip_geoms[0], 0]
-    s = np.zeros(len(FINGERS))
+def grasp_postures(es: EsModel, data: mujoco.MjData,
+                   scene: EsScene) -> tuple[np.ndarray, np.ndarray]:
+    """Put the object at the grasp depth and find, per finger, the start posture (first
+    contact, MCP opened by OPEN_RAD) and the servo target (tip `squeeze_mm` past contact), tips
+    at the object's mid-height. Joint angles (16, joint_names order)."""
+    hand, m = scene.hand, es.model
+    depth = hand.grasp_depth_mm / 1000.0
+    data.qpos[es.object_qpos:es.object_qpos + 7] = [0, 0, -depth, 1, 0, 0, 0]
+    half_w = hand.hand_width_mm / 2000.0
+    tip_r = hand.tip_radius_mm / 1000.0
+    near = max(0.0, half_w - object_half_width(scene.object) - tip_r - 0.015)
+    start, target = np.zeros((len(FINGERS), 4)), np.zeros((len(FINGERS), 4))
+    q = data.qpos[es.joint_qpos].reshape(len(FINGERS), 4)
 
-    def reach(k: int, v: float) -> float:
-        s[k] = v
-        _set_fingers(es, data, s)
-        mujoco.mj_kinematics(m, data)
-        return abs(data.geom_xpos[es.tip_geoms[k], 1]) - (half_width + tip_r)
-
-    depth = []
-    for k in (0, 2):  # thumb and middle finger set the object's height
-        s[k] = _first_root(lambda v, k=k: reach(k, v), -0.5, 1.6)
-        reach(k, s[k])
-        depth.append(data.geom_xpos[es.tip_geoms[k], 2])
-    data.qpos[es.object_qpos:es.object_qpos + 7] = [0, 0, float(np.mean(depth)), 1, 0, 0, 0]
-
-    def gap(k: int, v: float) -> float:
-        s[k] = v
-        _set_fingers(es, data, s)
-        mujoco.mj_kinematics(m, data)
-        return mujoco.mj_geomDistance(m, data, int(es.tip_geoms[k]), es.object_geom, 0.1, None)
+    def posture(inward: float) -> np.ndarray:
+        mcp, pipdip = flexion_ik(hand, inward, depth)
+        return np.array([0.0, mcp, pipdip, pipdip])
 
     for k in range(len(FINGERS)):
-        s[k] = _first_root(lambda v, k=k: gap(k, v), -0.5, 1.6)
-    return s.copy()
+        def gap(inward: float, k: int = k) -> float:
+            try:
+                q[k] = posture(inward)
+            except ValueError:
+                return math.inf  # out of reach: no contact there
+            data.qpos[es.joint_qpos] = q.ravel()
+            mujoco.mj_kinematics(m, data)
+            return mujoco.mj_geomDistance(m, data, int(es.tip_geoms[k]), es.object_geom, 0.1,
+                                          None)
+
+        touch = _first_root(gap, near, half_w + 0.02, 0.002)
+        start[k] = posture(touch) - [0.0, OPEN_RAD, 0.0, 0.0]
+        target[k] = posture(touch + hand.squeeze_mm / 1000.0)
+        q[k] = start[k]
+    return start.ravel(), target.ravel()
 
 
 def _grasp(scene: EsScene) -> Grasp:
@@ -130,11 +112,7 @@ def _grasp(scene: EsScene) -> Grasp:
     es = compile_scene(scene)
     m = es.model
     d = mujoco.MjData(m)
-    s_touch = contact_synergy(es, d, object_half_width(scene.object))
-    _set_fingers(es, d, s_touch - OPEN_RAD)
-    start = d.qpos[es.joint_qpos].copy()
-    _set_fingers(es, d, s_touch + scene.hand.squeeze_rad)
-    target = d.qpos[es.joint_qpos].copy()
+    start, target = grasp_postures(es, d, scene)
     d.qpos[es.joint_qpos] = start
     d.qvel[:] = 0
     d.ctrl[es.actuators] = start
@@ -151,11 +129,13 @@ def _grasp(scene: EsScene) -> Grasp:
     finally:
         m.opt.gravity[:] = gravity
     mujoco.mj_step(m, d, n_sag)
+    oq = es.object_qpos
+    if scene.fixture is not None:
+        place_fixture(m, d, scene.fixture, scene.object, d.qpos[oq:oq + 3])
     if not np.isfinite(d.qpos).all():
         raise ValueError("the grasp went unstable (non-finite state)")
     state = np.empty(mujoco.mj_stateSize(m, STATE))
     mujoco.mj_getState(m, d, state, STATE)
-    oq = es.object_qpos
     return Grasp(es=es, state=state, ctrl=d.ctrl[es.actuators].copy(),
                  hand_config=d.qpos[es.joint_qpos].copy(), object_pos=d.qpos[oq:oq + 3].copy(),
                  object_quat=d.qpos[oq + 3:oq + 7].copy(), forces=tip_forces(es, d),

@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 from orchestrator.learners.base import Ask, Learner, NewPrimitive
+from orchestrator.learners.dmp import DmpDemonstrateLearner, DmpReproduceLearner
 from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
+from orchestrator.learners.novelty import NoveltyExploreLearner, SomCalibrateLearner
 
 LEARNERS: dict[str, type[Learner]] = {
     "es_primitive": EsPrimitiveLearner,
     "es_table": EsTableLearner,
+    "dmp_demonstrate": DmpDemonstrateLearner,
+    "dmp_reproduce": DmpReproduceLearner,
+    "som_calibrate": SomCalibrateLearner,
+    "novelty_explore": NoveltyExploreLearner,
 }
 
 __all__ = ["LEARNERS", "Ask", "Learner", "NewPrimitive"]

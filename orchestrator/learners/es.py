@@ -108,16 +108,16 @@ class _Entry:
                 for name, x in zip(names, self.candidates, strict=True)]
 
     # telling -----------------------------------------------------------------------------
-    def tell(self, key: str, result: EsTrialResult | None, weights: np.ndarray) -> bool:
-        """Record one outcome; True if it belonged to this entry."""
+    def tell(self, key: str, result: EsTrialResult | None, weights: np.ndarray) -> None:
+        """Record one outcome of this entry's trial `key` (unknown keys are ignored)."""
         slot = self.slots.pop(key, None)
         if slot is None:
-            return False
+            return
         self.trials += 1
         f = None if result is None else self._quality(result, weights)
         if self.phase == "verify":
             self._finish_verify(result, f)
-            return True
+            return
         self.losses[slot] = float("inf") if f is None else -f
         if not self.slots:
             xs = [np.asarray(x) for x in self.candidates]
@@ -127,7 +127,6 @@ class _Entry:
             self.history.append(-best if np.isfinite(best) else -DROP_PENALTY)
             if self.opt.stop():
                 self.phase = "verify"
-        return True
 
     def _quality(self, result: EsTrialResult, weights: np.ndarray) -> float:
         """f of one result (force goals default to the grasp's forces); drops penalised."""
@@ -140,8 +139,9 @@ class _Entry:
         if p.shape != goal.shape or weights.shape != goal.shape:
             raise ValueError(
                 f"entry {self.key}: perception has {p.size} values, the goal {goal.size} "
-                f"(6 pose + {goal.size - POSE_DIM} forces) and weights {weights.size}; give "
-                "`weights` (and `goal.forces`) one value per element of the perception")
+                f"({POSE_DIM} pose + {goal.size - POSE_DIM} forces) and weights "
+                f"{weights.size}; give `weights` (and `goal.forces`) one value per element "
+                "of the perception")
         return quality(goal, p, weights) - (DROP_PENALTY if result.dropped else 0.0)
 
     def _finish_verify(self, result: EsTrialResult | None, f: float | None) -> None:
@@ -180,7 +180,8 @@ class _Entry:
         """A JSON-able account of the entry for `result()`."""
         out: dict[str, Any] = {
             "key": self.key, "object": self.scene.object.name, "goal": self.goal.name,
-            "pose_goal": list(self.goal.pose), "generations": self.opt.generation,
+            "pose_goal": list(self.goal.pose), "goal_vector": self.goal_vector,
+            "generations": self.opt.generation,
             "trials": self.trials, "reached": self.reached, "hand_config": self.hand_config,
             **({} if self.final is None else {k: v for k, v in self.final.items()}),
         }
@@ -246,17 +247,24 @@ class _EsLearner:
             self.entries = [_Entry.from_state(key, scene, goal, s)
                             for (key, scene, goal), s in zip(cells, state["entries"],
                                                              strict=True)]
+        self._owner = {key: e for e in self.entries for key in e.slots}
+        """The entry of each trial in flight."""
 
     def ask(self) -> list[Ask]:
         """Every idle entry's next trials, all at once."""
-        return [a for e in self.entries for a in e.ask(self.spec.noise)]
+        asks = []
+        for e in self.entries:
+            for a in e.ask(self.spec.noise):
+                self._owner[a.key] = e
+                asks.append(a)
+        return asks
 
     def tell(self, key: str, result: TrialResult | None, error: str | None = None) -> None:
         """Route an outcome to its entry (failed: f = -inf for that candidate); unknown keys,
         such as a duplicate already counted, are ignored."""
-        for e in self.entries:
-            if e.tell(key, result, self.weights):
-                return
+        entry = self._owner.pop(key, None)
+        if entry is not None:
+            entry.tell(key, result, self.weights)
 
     @property
     def done(self) -> bool:
@@ -320,7 +328,7 @@ class EsPrimitiveLearner(_EsLearner):
         """The learner a checkpoint described."""
         if not isinstance(spec, EsPrimitiveJob):
             raise ValueError(f"EsPrimitiveLearner runs es_primitive jobs, not {spec.kind}")
-        return cls(spec, state)
+        return cls(spec, state or None)  # an empty checkpoint: the job never started
 
 
 class EsTableLearner(_EsLearner):
@@ -361,4 +369,4 @@ class EsTableLearner(_EsLearner):
         """The learner a checkpoint described."""
         if not isinstance(spec, EsTableJob):
             raise ValueError(f"EsTableLearner runs es_table jobs, not {spec.kind}")
-        return cls(spec, state)
+        return cls(spec, state or None)  # an empty checkpoint: the job never started

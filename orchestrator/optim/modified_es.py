@@ -26,7 +26,8 @@ class ModifiedES:
 
     Stops once the re-executed parent's loss reaches ``target`` (its command has then been
     measured good twice: when it was selected and when it was re-executed) or after
-    ``max_generations`` generations.
+    ``max_generations`` generations. If the parent's re-execution failed (``inf``), its last
+    measured loss stands in, so a failure does not hand the selection to any finite candidate.
     """
 
     method = "modified_es"
@@ -78,6 +79,8 @@ class ModifiedES:
         if len(xs) != 3 or len(losses) != 3:
             raise ValueError("tell needs the parent, mutant and extrapolant that ask returned")
         values = [as_loss(v) for v in losses]
+        if np.isinf(values[0]):  # the re-execution failed: keep the parent's last measurement
+            values[0] = self.parent_loss
         self._generation += 1
         self.parent_loss = values[0]
         if self.target is not None and values[0] <= self.target:

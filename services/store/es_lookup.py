@@ -18,17 +18,15 @@ a KD-tree (scipy) for each query; none is used.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from schemas.errors import ErrorCode
 from schemas.es import EsLookupAnswer, EsLookupQuery, EsNeighbour, EsPrimitiveData
-from schemas.store import Primitive
-from services.store.lookups import LookupFailed, PrimitiveReader
 
-POSE_GOAL_DIM = 6
-"""Table goals are pose changes: x, y, z (mm), azimuth, elevation, roll (deg)."""
-
+if TYPE_CHECKING:
+    from services.store.lookups import LookupFailed, PrimitiveReader
 
 def combine_commands(commands: Sequence[Sequence[float]], scales: Sequence[float]) -> list[float]:
     """x = sum_k s_k x_k: "new manipulations can be obtained by scaling and adding or
@@ -39,6 +37,13 @@ def combine_commands(commands: Sequence[Sequence[float]], scales: Sequence[float
     if stacked.ndim != 2:
         raise ValueError("every command must have the same length")
     return (np.asarray(scales, dtype=float) @ stacked).tolist()
+
+
+def _failed(message: str, field: str, code: ErrorCode = ErrorCode.INVALID) -> LookupFailed:
+    """The store's `LookupFailed` (imported on use: lookups.py imports this module)."""
+    from services.store.lookups import LookupFailed
+
+    return LookupFailed(message, field=field, code=code)
 
 
 def _pair_weights(distances: np.ndarray) -> np.ndarray:
@@ -64,22 +69,22 @@ def interpolate(entries: Sequence[tuple[str, EsPrimitiveData]], hand_config: Seq
     Raises `LookupFailed` naming the field when the query's dimensions do not fit the table.
     """
     if not entries:
-        raise LookupFailed("the table has no ES primitives; learn it with an es_table job",
-                           field="table", code=ErrorCode.NOT_FOUND)
+        raise _failed("the table has no ES primitives; learn it with an es_table job",
+                      field="table", code=ErrorCode.NOT_FOUND)
     j_dims = {len(e.hand_config) for _, e in entries}
     x_dims = {len(e.command) for _, e in entries}
     g_dims = {len(e.goal) for _, e in entries}
     if len(j_dims) > 1 or len(x_dims) > 1 or len(g_dims) > 1:
-        raise LookupFailed(f"the table mixes entries of hand_config lengths {sorted(j_dims)}, "
-                           f"command lengths {sorted(x_dims)} and goal lengths "
-                           f"{sorted(g_dims)}; keep one hand per table", field="table")
+        raise _failed(f"the table mixes entries of hand_config lengths {sorted(j_dims)}, "
+                      f"command lengths {sorted(x_dims)} and goal lengths "
+                      f"{sorted(g_dims)}; keep one hand per table", field="table")
     (j_dim,), (g_dim,) = j_dims, g_dims
     if len(hand_config) != j_dim:
-        raise LookupFailed(f"hand_config has {len(hand_config)} joint angles; this table's "
-                           f"configurations have {j_dim}", field="hand_config")
+        raise _failed(f"hand_config has {len(hand_config)} joint angles; this table's "
+                      f"configurations have {j_dim}", field="hand_config")
     if len(goal) != g_dim:
-        raise LookupFailed(f"goal has {len(goal)} values; this table's goals are the {g_dim}-D "
-                           "pose change (x, y, z mm, azimuth, elevation, roll deg)", field="goal")
+        raise _failed(f"goal has {len(goal)} values; this table's goals are the {g_dim}-D "
+                      "pose change (x, y, z mm, azimuth, elevation, roll deg)", field="goal")
 
     rows: dict[str, list[np.ndarray]] = {}
     cells: dict[tuple[str, tuple[float, ...]], tuple[str, EsPrimitiveData]] = {}
@@ -119,9 +124,9 @@ def interpolate(entries: Sequence[tuple[str, EsPrimitiveData]], hand_config: Seq
 
 def lookup_es_table(query: EsLookupQuery, reader: PrimitiveReader) -> EsLookupAnswer:
     """The store's "es_table" lookup: interpolate the query's table (section 2.2)."""
-    prims: list[Primitive] = reader.list(kind="es", table=query.table)
-    entries = [(p.id, p.data) for p in prims if isinstance(p.data, EsPrimitiveData)]
+    entries = [(p.id, p.data) for p in reader.list(kind="es", table=query.table)
+               if isinstance(p.data, EsPrimitiveData)]
     if not entries:
-        raise LookupFailed(f"table {query.table!r} has no ES primitives; learn it with an "
-                           "es_table job", field="table", code=ErrorCode.NOT_FOUND)
+        raise _failed(f"table {query.table!r} has no ES primitives; learn it with an "
+                      "es_table job", field="table", code=ErrorCode.NOT_FOUND)
     return interpolate(entries, query.hand_config, query.goal)

@@ -11,6 +11,9 @@ from typing import Protocol
 
 from schemas.errors import Error, ErrorCode
 from schemas.store import LookupAnswer, LookupQuery, Primitive
+from services.store.dmp_rollout import lookup_dmp_rollout
+from services.store.es_lookup import lookup_es_table
+from services.store.shape_match import lookup_push_primitives, lookup_shape_match
 
 
 class PrimitiveReader(Protocol):
@@ -33,5 +36,8 @@ class LookupFailed(Exception):
 
 LookupHandler = Callable[[LookupQuery, PrimitiveReader], LookupAnswer]
 
-LOOKUPS: dict[str, LookupHandler] = {}
+LOOKUPS: dict[str, LookupHandler] = {"es_table": lookup_es_table,
+                                     "dmp_rollout": lookup_dmp_rollout,
+                                     "shape_match": lookup_shape_match,
+                                     "push_primitives": lookup_push_primitives}
 """Handlers by `query.method`; one line per method registers it."""

@@ -13,8 +13,16 @@ from client.bus import DexlabError, payload_of, serve
 from schemas.codec import decode
 from schemas.errors import Error, ErrorCode
 from schemas.keys import Keys
-from schemas.store import (LOOKUP_QUERY, DeleteQuery, DeleteReply, GetQuery, ListQuery,
-                           Primitive, PrimitiveList, PutReply)
+from schemas.store import (
+    LOOKUP_QUERY,
+    DeleteQuery,
+    DeleteReply,
+    GetQuery,
+    ListQuery,
+    Primitive,
+    PrimitiveList,
+    PutReply,
+)
 from services.store.db import PrimitiveDB
 from services.store.lookups import LOOKUPS, LookupFailed
 

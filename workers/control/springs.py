@@ -58,9 +58,13 @@ def balanced_force_targets(tips: np.ndarray, p_o: np.ndarray, reference_stiffnes
 
 
 class AdaptiveStiffness:
-    """Section III-A.3: one P controller per spring, K_i += K_k (target_i - |F_i|), clamped.
+    """Section III-A.3: one P controller per spring on its fingertip's force magnitude.
 
-    `gain` is K_k in (N/m) per N per update; `gain = 0` is static stiffness.
+    K_i += K_k (t_mean / t_i) (t_i - |F_i|), clamped to [0, k_max]. `gain` is K_k in (N/m) per
+    N per update (0 is static stiffness). Each finger's gain is scaled by t_mean / t_i so that
+    forces off their setpoints by the same fraction move every stiffness alike: the springs stay
+    balanced. With one gain for all, the thumb (three times the fingers' force) softens three
+    times faster than the fingers, they push it away, and the object is lost.
     """
 
     def __init__(self, initial: np.ndarray, targets: np.ndarray, gain: float,
@@ -69,10 +73,15 @@ class AdaptiveStiffness:
         self.targets = np.asarray(targets, dtype=float)
         self.gain = gain
         self.k_max = k_max
+        self._gains = gain * self.targets.mean() / self.targets
 
-    def update(self, force_magnitudes: np.ndarray) -> np.ndarray:
-        """One stiffness update from the measured force magnitudes; returns the new K."""
+    def update(self, force_magnitudes: np.ndarray, ramp: float = 1.0) -> np.ndarray:
+        """One stiffness update from the measured force magnitudes; returns the new K.
+
+        `ramp` (0-1) scales the setpoints while the springs are being activated, so that the
+        force the rest-length ramp has not built yet is not mistaken for a lost contact.
+        """
         if self.gain:
-            self.stiffness += self.gain * (self.targets - force_magnitudes)
+            self.stiffness += self._gains * (ramp * self.targets - force_magnitudes)
             np.clip(self.stiffness, 0.0, self.k_max, out=self.stiffness)
         return self.stiffness

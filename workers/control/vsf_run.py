@@ -10,6 +10,7 @@ springs (with or without adaptive stiffness) keep the grasp.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -47,17 +48,23 @@ class RunSettings:
     stiffness: float = 400.0
     adaptive_gain: float = 0.0
     """K_k in (N/m) per N per control step; 0 is static stiffness."""
-    target_stiffness: float = 400.0
+    target_stiffness: float = 1100.0
     """The per-finger force setpoints are the springs' forces at this stiffness (balanced)."""
     k_max_factor: float = 5.0
     l_k: float = 0.9
     kp: float = 1.5
     ki: float = 2.0
     kd: float = 0.05
+    control_hz: float = 200.0
+    """Rate of the spring/PID/stiffness loop; torques are held between updates (the authors'
+    spring server ran at 200 Hz)."""
     integral_limit: float = 0.05
     force_sigma_n: float = 0.02
     force_bias_n: float = 0.01
     activate_s: float = 0.3
+    rest_ramp_s: float = 0.3
+    """Rest lengths go from |dp_i| to l_k |dp_i| over this time (0: at once, as in the paper's
+    text; the authors' code ramped over 2 s)."""
     settle_s: float = 0.5
     hold_s: float = 1.0
     waypoint_hz: float = 20.0
@@ -108,6 +115,15 @@ def decode_frames(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     y /= np.linalg.norm(y, axis=1, keepdims=True)
     z = np.cross(x, y)
     return frames[:, :3], np.stack([x, y, z], axis=2)
+
+
+def relative_motion(start_frame: np.ndarray, motion: np.ndarray) -> np.ndarray:
+    """Apply a hand-frame motion (T, 9; the first row the identity) to a start frame: the
+    origin translates by the motion's position and the axes turn by its rotation."""
+    p0, r0 = decode_frames(start_frame)
+    dp, dr = decode_frames(motion)
+    rot = np.einsum("tij,jk->tik", dr, r0[0])
+    return np.column_stack([p0[0] + dp - dp[0], rot[:, :, 0], rot[:, :, 1]])
 
 
 def rotation_error(r_a: np.ndarray, r_b: np.ndarray) -> float:
@@ -161,14 +177,10 @@ class VsfRun:
         return out
 
     def run(self, contacts: np.ndarray, object_offset: np.ndarray, reference_times: np.ndarray,
-            reference: np.ndarray, settings: RunSettings, rng: np.random.Generator,
-            relative: bool = False) -> RunRecord:
-        """Grasp, then follow `reference` (T, 9) virtual frames at `reference_times` (s).
-
-        With `relative`, the reference is a motion in the hand frame (a translation of the frame's
-        origin and a rotation about it; the first row is the identity) applied to the observed
-        start frame, as an operator moving the object does.
-        """
+            make_reference: Callable[[np.ndarray], np.ndarray], settings: RunSettings,
+            rng: np.random.Generator) -> RunRecord:
+        """Grasp, then follow the virtual frames (T, 9) at `reference_times` (s) that
+        `make_reference` returns for the observed start frame (9 numbers)."""
         m, d, h, s = self.model, self.data, self.hand, settings
         dt = m.opt.timestep
         q_ref0 = self.place(contacts, object_offset)
@@ -185,47 +197,54 @@ class VsfRun:
                        np.full(nj, s.integral_limit))
         noise = ForceSensorNoise(s.force_sigma_n, s.force_bias_n, rng)
         steps = 0
+        steps_done = [0]
         q_ref = q_ref0
 
-        def control(adapt: bool, rest: np.ndarray) -> np.ndarray:
+        every = max(1, round(1.0 / (s.control_hz * dt)))
+        cdt = every * dt
+        last: list[tuple[np.ndarray, np.ndarray]] = []
+
+        def control(rest: np.ndarray, ramp: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+            if last and steps_done[0] % every:
+                steps_done[0] += 1
+                return last[0]
+            steps_done[0] += 1
             tips = d.site_xpos[h.tip_sites]
             p_o = tips.mean(axis=0)
             true_f = fingertip_forces(h, d)
             mags = np.linalg.norm(noise.read(true_f), axis=1)
-            k = stiff.update(mags) if adapt else stiff.stiffness
+            k = stiff.update(mags, ramp)
             f_g = spring_forces(tips, p_o, k, rest)
             u_g = grasp_torques(self._jacobians(), f_g)[h.dof_adr]
-            u_m = pid(d.qpos[h.qpos_adr], d.qvel[h.dof_adr], q_ref, dt)
+            u_m = pid(d.qpos[h.qpos_adr], d.qvel[h.dof_adr], q_ref, cdt)
             d.ctrl[:] = np.clip(u_m + u_g, -h.torque_limits, h.torque_limits)
+            last[:] = [(true_f, mags)]
             return true_f, mags
 
         m.opt.gravity[:] = 0.0
         n_act = max(1, round(s.activate_s / dt))
+        n_ramp = round(s.rest_ramp_s / dt)
         try:
             for i in range(n_act):
-                ramp = min(1.0, (i + 1) / n_act)
-                control(False, full_rest + ramp * (final_rest - full_rest))
+                ramp = min(1.0, (i + 1) / n_ramp) if n_ramp else 1.0
+                control(full_rest + ramp * (final_rest - full_rest), ramp)
                 mujoco.mj_step(m, d)
             steps += n_act
         finally:
             m.opt.gravity[:] = self._gravity
         for _ in range(round(s.settle_s / dt)):
-            control(False, final_rest)
+            control(final_rest)
             mujoco.mj_step(m, d)
             steps += 1
 
         p_start, r_start = virtual_frame(self.tips())
         start_frame = encode_frame(p_start, r_start)
         obj_start = self._object_frame()
-        ref_p, ref_r = decode_frames(reference)
-        if relative:
-            ref_p = p_start + ref_p - ref_p[0]
-            ref_r = np.einsum("tij,jk->tik", ref_r, r_start)
-        # Contacts fixed in the reference frame: each commanded tip keeps its start-frame pose.
-        r0_inv = ref_r[0].T if not relative else r_start.T
-        p0 = ref_p[0] if not relative else p_start
+        ref_p, ref_r = decode_frames(make_reference(start_frame))
+        # Contacts fixed in the object frame: each commanded tip keeps its pose in the observed
+        # start frame (the commanded tips are those the PID held during the settle).
         tips_ref0 = self.ik.tips_and_jacobians(q_ref0)[0]
-        local = (tips_ref0 - p0) @ r0_inv.T
+        local = (tips_ref0 - p_start) @ r_start
         duration = float(reference_times[-1] - reference_times[0])
         n_way = max(2, int(np.ceil(duration * s.waypoint_hz)) + 1)
         way_t = np.linspace(reference_times[0], reference_times[-1], n_way)
@@ -251,7 +270,7 @@ class VsfRun:
         dropped = False
         for i in range(total + 1):
             q_ref = q_steps[i]
-            true_f, mags = control(True, final_rest)
+            true_f, mags = control(final_rest)
             if i % rec_every == 0:
                 p, r = virtual_frame(d.site_xpos[h.tip_sites])
                 times.append(i * dt)

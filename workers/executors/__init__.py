@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 from workers.executors.base import Executor, StepBudgetExceeded, TrialFailed
+from workers.executors.dmp import DmpDemoExecutor, DmpExecExecutor
 from workers.executors.es import EsTrialExecutor
+from workers.executors.novelty import NoveltyPushExecutor, SomBabbleExecutor
 
 EXECUTORS: dict[str, type[Executor]] = {
     "es_trial": EsTrialExecutor,
+    "dmp_demo": DmpDemoExecutor,
+    "dmp_exec": DmpExecExecutor,
+    "som_babble": SomBabbleExecutor,
+    "novelty_push": NoveltyPushExecutor,
 }
 
 __all__ = ["EXECUTORS", "Executor", "StepBudgetExceeded", "TrialFailed"]

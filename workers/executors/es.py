@@ -41,12 +41,13 @@ class Motion:
     dropped: bool
 
 
-def _check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
-    """Raise TrialFailed if the physics went unstable (MuJoCo warned, or the state is not finite)."""
-    bad = [mujoco.mjtWarning(i).name for i, w in enumerate(data.warning) if w.number > 0]
-    if bad or not np.isfinite(data.qpos).all():
-        raise TrialFailed(f"unstable physics: warnings {bad or 'none'}, finite qpos "
-                          f"{bool(np.isfinite(data.qpos).all())}")
+def _check(data: mujoco.MjData) -> None:
+    """Raise TrialFailed if the physics went unstable (MuJoCo warned, or qpos is not finite)."""
+    counts = data.warning.number
+    finite = bool(np.isfinite(data.qpos).all())
+    if counts.any() or not finite:
+        bad = [mujoco.mjtWarning(i).name for i in np.flatnonzero(counts)]
+        raise TrialFailed(f"unstable physics: warnings {bad or 'none'}, finite qpos {finite}")
 
 
 def move(es: EsModel, data: mujoco.MjData, target: np.ndarray, step_budget: int,
@@ -75,11 +76,11 @@ def move(es: EsModel, data: mujoco.MjData, target: np.ndarray, step_budget: int,
     for i in range(1, n_ramp + 1):
         data.ctrl[es.actuators] = start + (i / n_ramp) * (target - start)
         advance(1)
-    _check(m, data)
+    _check(data)
     oq, ov = es.object_qpos, es.object_dof
     for _ in range(0, n_settle, CHECK_STEPS):
         advance(CHECK_STEPS)
-        _check(m, data)
+        _check(data)
         if np.linalg.norm(data.qpos[oq:oq + 3] - origin) * 1000.0 > DROP_MM:
             return Motion(steps, peak, dropped=True)
         lin = np.linalg.norm(data.qvel[ov:ov + 3]) * 1000.0

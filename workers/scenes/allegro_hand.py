@@ -1,4 +1,4 @@
-"""An Allegro-like torque-controlled hand holding a rectangular prism, built with MjSpec (paper 001).
+"""An Allegro-like torque-controlled hand holding a rectangular prism, built with MjSpec.
 
 The palm is at z = 0 with the fingers hanging down (-z). Index, middle and ring stand in a row
 along y on the +x side; the opposed thumb stands across the object on the -x side. Each finger

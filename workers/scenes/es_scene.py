@@ -12,8 +12,21 @@ import mujoco
 import numpy as np
 
 from schemas.es import EsScene
-from workers.scenes.objects import OBJECT_BODY, OBJECT_GEOM, OBJECT_JOINT, add_object
-from workers.scenes.utah_hand import build_hand, joint_names, tip_names, vf_matrix, vf_table
+from workers.scenes.objects import (
+    OBJECT_BODY,
+    OBJECT_GEOM,
+    OBJECT_JOINT,
+    add_hex_hole,
+    add_object,
+)
+from workers.scenes.utah_hand import (
+    FINGERS,
+    build_hand,
+    joint_names,
+    tip_names,
+    vf_matrix,
+    vf_table,
+)
 
 
 def contact_params(torsional: float) -> dict:
@@ -31,6 +44,8 @@ class EsModel:
     """qpos address of each of the 16 hand joints, in `joint_names()` order."""
     actuators: np.ndarray
     tip_geoms: np.ndarray
+    touch: np.ndarray
+    """sensordata address of each fingertip's touch sensor (normal force, N), FINGERS order."""
     object_body: int
     object_geom: int
     object_qpos: int
@@ -54,6 +69,8 @@ def build_spec(scene: EsScene) -> mujoco.MjSpec:
     contact = contact_params(scene.hand.torsional_friction)
     build_hand(spec, scene.hand, contact=contact)
     add_object(spec, scene.object, [0.0, 0.0, -0.09], contact=contact)
+    if scene.fixture is not None:
+        add_hex_hole(spec, scene.fixture, scene.object, contact)
     return spec
 
 
@@ -70,6 +87,8 @@ def compile_scene(scene: EsScene) -> EsModel:
                             for n in joints]),
         tip_geoms=np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n)
                             for n in tip_names()]),
+        touch=np.array([model.sensor_adr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR,
+                                                            f"{f}_touch")] for f in FINGERS]),
         object_body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, OBJECT_BODY),
         object_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, OBJECT_GEOM),
         object_qpos=int(model.jnt_qposadr[obj_joint]),

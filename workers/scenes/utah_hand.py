@@ -4,7 +4,10 @@ The palm is at z = 0 with the fingers hanging down (-z). Index, middle and ring 
 along x at y = +W/2; the thumb, permanently opposed to them, stands at y = -W/2. Each finger has
 an abduction hinge and three coplanar flexion hinges (positive flexion closes toward the object,
 positive abduction moves the tip toward +x), capsule links with a sphere tip, gravity
-compensation, and a position servo per joint (16 actuators).
+compensation, and a position servo per joint (16 actuators). A touch sensor on each tip reads
+its normal contact force, as the paper's FSRs did: MuJoCo computes it in C inside mj_step, so a
+trial can track every step's peak (the FSR hysteresis) for free, where summing mj_contactForce
+in Python cost more than the step itself (22 us vs 17 us).
 
 Geometry probe (bench/probe_es_geometry.py, noise-free CMA-ES on the x goals, 60x40x40 mm 75 g
 box): with the abduction axes along the opposition axis (tilt 0) each tip spins about its
@@ -20,6 +23,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from scipy.optimize import root
 
 from schemas.es import HandSpec, VfMapRow
 
@@ -111,6 +115,33 @@ def finger_frames(hand: HandSpec) -> dict[str, FingerFrame]:
     return frames
 
 
+def flexion_ik(hand: HandSpec, inward: float, depth: float,
+               guess: tuple[float, float] = (-0.2, 0.8)) -> tuple[float, float]:
+    """MCP and PIP = DIP angles (rad) that put a finger's tip centre `inward` (toward the
+    object) and `depth` below its base, in the flexion plane (m); the guess picks the
+    knuckle-out branch. Raises ValueError if out of reach or outside the joint ranges."""
+    l1, l2, l3 = (v / 1000.0 for v in hand.link_lengths_mm)
+
+    def residual(q: np.ndarray) -> np.ndarray:
+        a, b = q
+        return np.array([l1 * math.sin(a) + l2 * math.sin(a + b) + l3 * math.sin(a + 2 * b)
+                         - inward,
+                         l1 * math.cos(a) + l2 * math.cos(a + b) + l3 * math.cos(a + 2 * b)
+                         - depth])
+
+    sol = root(residual, x0=guess, method="hybr", tol=1e-12)
+    mcp, pipdip = (float(v) for v in sol.x)
+    lo = np.radians([JOINT_RANGES_DEG["mcp"][0], max(JOINT_RANGES_DEG["pip"][0],
+                                                     JOINT_RANGES_DEG["dip"][0])])
+    hi = np.radians([JOINT_RANGES_DEG["mcp"][1], min(JOINT_RANGES_DEG["pip"][1],
+                                                     JOINT_RANGES_DEG["dip"][1])])
+    ok = np.abs(residual(sol.x)).max() < 1e-6 and (lo <= sol.x).all() and (sol.x <= hi).all()
+    if not ok:
+        raise ValueError(f"a fingertip cannot reach {1000 * inward:.1f} mm inward at "
+                         f"{1000 * depth:.1f} mm depth")
+    return mcp, pipdip
+
+
 def build_hand(spec: mujoco.MjSpec, hand: HandSpec, *, contact: dict) -> None:
     """Add palm, four fingers and 16 position servos to `spec` (ranges in degrees).
 
@@ -151,6 +182,10 @@ def build_hand(spec: mujoco.MjSpec, hand: HandSpec, *, contact: dict) -> None:
         dist.add_geom(name=f"{name}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, -l3],
                       size=[tip_r, 0, 0], contype=2, conaffinity=0, mass=0.005,
                       rgba=[0.8, 0.6, 0.4, 1], **contact)
+        dist.add_site(name=f"{name}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, -l3],
+                      size=[1.25 * tip_r, 0, 0], group=4)
+        spec.add_sensor(name=f"{name}_touch", type=mujoco.mjtSensor.mjSENS_TOUCH,
+                        objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{name}_tip")
     for jname in joint_names():
         joint = spec.joint(jname)
         joint.range = list(JOINT_RANGES_DEG[jname.split("_")[1]])

@@ -1,0 +1,112 @@
+"""Platform benchmarks (issue 2, item 11): the bus's cost per trial, 1 vs 2 workers, store lookups.
+
+    .venv/bin/python bench/bench_platform.py [--trials 300] [--lookups 2000]
+
+Prints medians and ratios measured in this one run (the machines are shared and noisy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from client import Client
+from client.bus import request
+from schemas.es import (
+    EsGoal,
+    EsLookupQuery,
+    EsPrimitiveData,
+    EsPrimitiveJob,
+    EsTrialRequest,
+    ObjectSpec,
+    OptimizerSpec,
+)
+from schemas.store import Primitive, Provenance, PutReply
+from services.stack import Stack
+from workers.executors.es import EsTrialExecutor
+
+
+def in_process_trial_s(n: int) -> float:
+    """Median wall time of one ES trial run directly by the executor (grasp cached)."""
+    ex = EsTrialExecutor()
+    ex.run(EsTrialRequest())
+    times = []
+    for i in range(n):
+        req = EsTrialRequest(command=[0.02 * ((i % 5) - 2)] * 6, seed=i)
+        t0 = time.perf_counter()
+        ex.run(req)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def bus_trial_s(workers: int, generations: int, port: int) -> tuple[float, int]:
+    """Wall time per trial of an es_primitive job through the bus with `workers` workers."""
+    with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
+                                                   workers=workers) as st, \
+            Client(connect=st.endpoint) as dx:
+        warm = dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2)))
+        warm.wait(timeout=120)
+        spec = EsPrimitiveJob(goal=EsGoal(pose=(25, 0, 0, 0, 0, 0)),
+                              optimizer=OptimizerSpec(max_generations=generations,
+                                                      threshold=-1e-9))
+        t0 = time.perf_counter()
+        status = dx.submit(spec).wait(timeout=600)
+        wall = time.perf_counter() - t0
+        return wall / status.trials_done, status.trials_done
+
+
+def lookup_latency(n: int, port: int) -> tuple[float, float, float]:
+    """p50 and p99 latency (ms) and throughput (1/s) of ES table lookups from one client."""
+    with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
+                                                   workers=0) as st, \
+            Client(connect=st.endpoint) as dx:
+        for c in range(4):
+            for g in range(6):
+                prim = Primitive(
+                    id=f"b.{c}.{g}", table="bench", quality=-1.0,
+                    provenance=Provenance(job_id="bench", job_kind="es_table",
+                                          created_at=time.time()),
+                    data=EsPrimitiveData(table="bench", object=ObjectSpec(),
+                                         hand_config=[0.1 * c] * 16, goal=[5.0 * g, 0, 0, 0, 0, 0],
+                                         command=[0.01 * g] * 6, final_perception=[0.0] * 10,
+                                         f=-1.0, generations=1, trials=3, reached=True))
+                request(dx.session, dx.keys.store("put"), prim, PutReply)
+        q = EsLookupQuery(table="bench", hand_config=[0.15] * 16, goal=[7.0, 0, 0, 0, 0, 0])
+        times = []
+        t_all = time.perf_counter()
+        for _ in range(n):
+            t0 = time.perf_counter()
+            dx.store.lookup(q)
+            times.append(time.perf_counter() - t0)
+        total = time.perf_counter() - t_all
+    times.sort()
+    return times[len(times) // 2] * 1e3, times[int(len(times) * 0.99)] * 1e3, n / total
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--generations", type=int, default=100)
+    ap.add_argument("--trials", type=int, default=300)
+    ap.add_argument("--lookups", type=int, default=2000)
+    ap.add_argument("--port", type=int, default=7490)
+    args = ap.parse_args()
+    local = in_process_trial_s(args.trials)
+    one, n1 = bus_trial_s(1, args.generations, args.port)
+    two, n2 = bus_trial_s(2, args.generations, args.port + 1)
+    p50, p99, rate = lookup_latency(args.lookups, args.port + 2)
+    print(f"in-process ES trial, median:        {local * 1e3:7.2f} ms")
+    print(f"through the bus, 1 worker:          {one * 1e3:7.2f} ms/trial ({n1} trials)")
+    print(f"through the bus, 2 workers:         {two * 1e3:7.2f} ms/trial ({n2} trials)")
+    print(f"bus cost per trial (1 worker/local): {one / local:6.2f}x")
+    print(f"throughput 2 workers / 1 worker:     {one / two:6.2f}x")
+    print(f"store ES lookup: p50 {p50:.2f} ms, p99 {p99:.2f} ms, {rate:.0f} lookups/s (1 client)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,117 @@
+"""`dexlab demo`: learn a small ES primitive table on the embedded stack, then generalise.
+
+Starts the embedded stack (in-process router, SQLite, N worker processes), learns a
+2 objects x 4 goals table with the modified ES on the workers (progress bar), grasps an object
+that was not a prototype, looks its command up in the store (section 2.2's two-by-two
+interpolation), executes it, and writes a report, learning curves and the MCAP recordings
+under `runs/<time>/`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from client import Client
+from schemas.es import (
+    EsGoal,
+    EsLookupQuery,
+    EsScene,
+    EsTableJob,
+    EsTrialRequest,
+    ObjectSpec,
+    OptimizerSpec,
+)
+from services.stack import Stack
+from workers.executors.es import EsTrialExecutor
+
+PROTOTYPES = [ObjectSpec(shape="box", size_mm=(60, 40, 40), mass_g=75, name="box-60"),
+              ObjectSpec(shape="box", size_mm=(70, 40, 40), mass_g=90, name="box-70")]
+NEW_OBJECT = ObjectSpec(shape="box", size_mm=(65, 40, 40), mass_g=80, name="box-65 (new)")
+GOALS = [EsGoal(pose=(20, 0, 0, 0, 0, 0), name="+x"), EsGoal(pose=(-20, 0, 0, 0, 0, 0), name="-x"),
+         EsGoal(pose=(0, 20, 0, 0, 0, 0), name="+y"), EsGoal(pose=(0, -20, 0, 0, 0, 0), name="-y")]
+
+
+def pose_errors(goal: np.ndarray | list[float], perception: np.ndarray | list[float]
+                ) -> tuple[float, float]:
+    """Position (mm) and orientation (deg) error norms, as the paper's Table 2 reports them."""
+    d = np.asarray(perception[:6], dtype=float) - np.asarray(goal[:6], dtype=float)
+    return float(np.linalg.norm(d[:3])), float(np.linalg.norm(d[3:6]))
+
+
+def _learning_curves(entries: list[dict], path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for e in entries:
+        hist = np.asarray(e.get("history") or [], dtype=float)
+        if hist.size:
+            ax.plot(np.arange(1, hist.size + 1), hist, label=f"{e['object']} {e['goal']}")
+    ax.set_yscale("symlog", linthresh=10)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("f of the parent (0 is perfect)")
+    ax.set_title("Modified ES, demo table (cf. the paper's Figures 6-8)")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run(out: Path, workers: int = 2, port: int = 7447, generations: int = 40) -> Path:
+    """Run the demo into `out`; returns the report's path."""
+    spec = EsTableJob(name="demo table", objects=PROTOTYPES, goals=GOALS, table="demo",
+                      optimizer=OptimizerSpec(max_generations=generations))
+    started = time.monotonic()
+    print(f"starting the embedded stack with {workers} workers (data in {out / 'data'})")
+    with Stack(out / "data", f"tcp/127.0.0.1:{port}", workers=workers) as stack, \
+            Client(connect=stack.endpoint) as dx:
+        job = dx.submit(spec)
+        print(f"learning {len(PROTOTYPES)} objects x {len(GOALS)} goals as job {job.id}")
+        status = job.wait(progress=True)
+        learn_s = time.monotonic() - started
+        if status.state != "done":
+            raise SystemExit(f"the table job ended {status.state}: {status.error}")
+        entries = status.result["entries"]
+
+        executor = EsTrialExecutor()
+        scene = EsScene(object=NEW_OBJECT)
+        grasped = executor.run(EsTrialRequest(scene=scene, seed=1))
+        goal = list(GOALS[0].pose)
+        answer = dx.store.lookup(EsLookupQuery(table="demo", hand_config=grasped.hand_config,
+                                               goal=goal))
+        outcome = executor.run(EsTrialRequest(scene=scene, command=answer.command, seed=2))
+        record_dir = stack.data_dir / "records"
+
+    lines = ["# Dexlab demo: an ES primitive table and a new object", "",
+             f"Learned {len(entries)} entries in {learn_s:.0f} s with {workers} workers "
+             f"({status.trials_done} trials; {status.result['reached']} reached the threshold).",
+             "", "| object | goal | final perception (x, y, z, az, el, roll) | pos. err (mm) | "
+             "orient. err (deg) | generations |", "|---|---|---|---|---|---|"]
+    for e in entries:
+        p = e["perception"]
+        pe, oe = pose_errors(e["pose_goal"], p)
+        lines.append(f"| {e['object']} | {e['goal']} | {', '.join(f'{v:.2f}' for v in p[:6])} | "
+                     f"{pe:.2f} | {oe:.2f} | {e['generations']} |")
+    pe, oe = pose_errors(goal, outcome.true_perception)
+    lines += ["", f"## Generalisation to {NEW_OBJECT.name} (not a prototype)", "",
+              f"Goal {goal[:6]}; looked-up command "
+              f"{[round(v, 4) for v in answer.command]} from the neighbours:", ""]
+    lines += [f"- {n.primitive_id}: configuration distance {n.config_distance:.4f} rad, goal "
+              f"distance {n.goal_distance:.2f}, weight {n.weight:.3f}" for n in answer.neighbours]
+    lines += ["", f"Executed on the new object: true pose "
+              f"{[round(v, 2) for v in outcome.true_perception[:6]]}, dropped={outcome.dropped}: "
+              f"**{pe:.2f} mm, {oe:.2f} deg** from the goal.", "",
+              "Learning curves: `learning_curves.png`. MCAP recordings (open in Foxglove): "
+              f"`{record_dir.relative_to(out)}/`."]
+    _learning_curves(entries, out / "learning_curves.png")
+    report = out / "report.md"
+    report.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return report

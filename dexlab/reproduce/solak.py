@@ -1,0 +1,229 @@
+"""`dexlab reproduce solak`: Solak & Jamone (2019) Tables I and II and Figure 2, in simulation.
+
+Runs the method's learners in-process (orchestrator.local.run_local over the workers'
+executors): one translation and one rotation demonstration, then the reproductions of Table I
+(static against adaptive stiffness) and Table II (generalisation), each beside the paper's
+numbers, and Figure 2 (fingertip force magnitudes, adaptive against static).
+
+Units. The paper's stiffness and force values are not SI (its forces were sensor counts x 0.08;
+FACTS.md), so they are mapped with stated scales: stiffness K_sim = 400 N/m per paper unit
+(paper 20 -> 8000 N/m), force 0.08 N per paper unit (the fingers' setpoint 20 -> 1.6 N, the
+thumb's three times that, as the grasp's balance requires), and the stiffness gain K_k,sim = K_k,paper x 400 / 0.03 x 5 (their
+updates ran at each 1 kHz force reading, ours at the 200 Hz spring loop).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from tqdm import tqdm
+
+from orchestrator.dmp.trajectory_io import write_mcap
+from orchestrator.learners.dmp import DmpDemonstrateLearner, DmpReproduceLearner
+from orchestrator.local import run_local
+from schemas.dmp import (
+    DmpDemonstrateJob,
+    DmpGrasp,
+    DmpReproduceJob,
+    OperatorMotion,
+    VsfSettings,
+)
+from schemas.es import ObjectSpec
+from schemas.store import Primitive, Provenance
+from schemas.trials import TrialRequest, TrialResult
+from workers.executors import EXECUTORS
+
+STIFFNESS_SCALE = 400.0
+"""N/m per paper stiffness unit."""
+FORCE_SCALE = 0.08
+"""N per paper force unit (the authors' counts-to-force factor; FACTS.md): the fingers'
+setpoint 20 is about 1.6 N, the springs' squeeze at the default target stiffness 1100 N/m."""
+GAIN_SCALE = STIFFNESS_SCALE / FORCE_SCALE * 1000.0 / 200.0
+"""K_k,sim per K_k,paper: stiffness and force scales, and 1 kHz updates against 200 Hz."""
+
+SMALL = ObjectSpec(shape="box", size_mm=(25.0, 150.0, 25.0), mass_g=100.0, name="small")
+LARGE = ObjectSpec(shape="box", size_mm=(60.0, 150.0, 45.0), mass_g=100.0, name="large")
+
+PAPER_TABLE1: dict[str, tuple[int, int, float | None, float | None]] = {
+    "static 20": (3, 1, 0.525, 0.542), "static 40": (1, 0, 0.239, 0.1267),
+    "static 60": (0, 0, None, None), "adaptive 0.0001": (3, 3, 1.139, 0.168),
+    "adaptive 0.0005": (3, 3, 0.464, 0.270), "adaptive 0.001": (3, 3, 0.360, 0.087),
+    "adaptive 0.005": (0, 0, None, None),
+}
+PAPER_TABLE2: dict[str, tuple[float, float, float, float]] = {
+    "translate: original": (-2.37, 0.18, 0.59, 0.10),
+    "translate: goal to -1": (-1.0, 0, 0.39, 0.14),
+    "translate: start -2, goal 0": (2.0, 0, 0.57, 0.26),
+    "translate: start 1, goal -2": (-3.0, 0, 0.41, 0.16),
+    "translate: small object": (-2.37, 0.18, 0.47, 0.29),
+    "translate: large object": (-2.37, 0.18, 0.86, 0.35),
+    "rotate: original": (1.63, 1.40, 0.66, 0.63),
+}
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One row: a reproduction job's settings relative to the demonstration."""
+
+    name: str
+    demo: str
+    job: dict[str, Any]
+
+
+def _run_trial(request: TrialRequest) -> TrialResult:
+    return EXECUTORS[request.kind]().run(request)
+
+
+def _demonstrate(name: str, motion: OperatorMotion, out_dir: Path) -> Primitive:
+    """Record and fit one demonstration; the recorded frames also go to `<name>.mcap`."""
+    spec = DmpDemonstrateJob(name=name, motion=motion, n_basis=12)
+    learner = run_local(DmpDemonstrateLearner.create(spec, {}), _run_trial)
+    (made,) = learner.take_primitives()
+    data = made.data
+    write_mcap(out_dir / f"demo_{name}.mcap", np.asarray(data.demo_times_s),
+               np.asarray(data.demo_frames))
+    return Primitive(id=f"solak-{name}", table=made.table, quality=made.quality, data=data,
+                     provenance=Provenance(job_id=f"local-{name}", job_kind=spec.kind,
+                                           settings=spec.model_dump(mode="json"),
+                                           created_at=time.time()))
+
+
+def _reproduce(prim: Primitive, condition: Condition, reps: int) -> dict[str, Any]:
+    spec = DmpReproduceJob(dmp_id=prim.id, repetitions=reps, **condition.job)
+    learner = DmpReproduceLearner.create(spec, {prim.id: prim})
+    return run_local(learner, _run_trial).result()
+
+
+def _static(paper_k: float) -> dict[str, Any]:
+    return {"settings": VsfSettings(stiffness=paper_k * STIFFNESS_SCALE, adaptive_gain=0.0)}
+
+
+def _adaptive(paper_gain: float, paper_k0: float = 20.0) -> dict[str, Any]:
+    return {"settings": VsfSettings(stiffness=paper_k0 * STIFFNESS_SCALE,
+                                    adaptive_gain=paper_gain * GAIN_SCALE)}
+
+
+def _conditions() -> tuple[list[Condition], list[Condition]]:
+    table1 = [Condition(f"static {k}", "translate", _static(k)) for k in (20, 40, 60)]
+    table1 += [Condition(f"adaptive {g}", "translate", _adaptive(g))
+               for g in (0.0001, 0.0005, 0.001, 0.005)]
+    best = _adaptive(0.001)
+    table2 = [
+        Condition("translate: original", "translate", best),
+        Condition("translate: goal to -1", "translate", {**best, "goal_offset_mm": (-10, 0, 0)}),
+        Condition("translate: start -2, goal 0", "translate",
+                  {**best, "start_offset_mm": (-20, 0, 0), "goal_offset_mm": (0, 0, 0)}),
+        Condition("translate: start 1, goal -2", "translate",
+                  {**best, "start_offset_mm": (10, 0, 0), "goal_offset_mm": (-20, 0, 0)}),
+        Condition("translate: small object", "translate",
+                  {**best, "grasp": DmpGrasp(object=SMALL), "goal_frame": "start"}),
+        Condition("translate: large object", "translate",
+                  {**best, "grasp": DmpGrasp(object=LARGE), "goal_frame": "start"}),
+        Condition("rotate: original", "rotate", best),
+    ]
+    return table1, table2
+
+
+def _fmt(v: float | None, digits: int = 3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def _total_transform(result: dict[str, Any]) -> tuple[float, float]:
+    """x_p (cm, along x) and x_R (rad) from the first trial's observed start to its goal."""
+    trial = result["trials"][0]
+    start, goal = np.asarray(trial["start_frame"]), np.asarray(trial["goal"])
+    ax0 = np.column_stack([start[3:6], start[6:9], np.cross(start[3:6], start[6:9])])
+    ax1 = np.column_stack([goal[3:6], goal[6:9], np.cross(goal[3:6], goal[6:9])])
+    angle = np.arccos(np.clip((np.trace(ax0.T @ ax1) - 1) / 2, -1, 1))
+    return float((goal[0] - start[0]) * 100), float(angle)
+
+
+def _plot_forces(adaptive: dict[str, Any], static: dict[str, Any], path: Path) -> Path:
+    """Figure 2: index, middle and ring force magnitudes, adaptive (top) and static (bottom)."""
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for ax, (title, res) in zip(axes, (("adaptive", adaptive), ("static", static)), strict=True):
+        trace = res["trials"][0]["trace"]
+        t, f = np.asarray(trace["times_s"]), np.asarray(trace["forces_n"])
+        for k, finger in enumerate(("index", "middle", "ring")):
+            ax.plot(t, f[:, k], label=finger)
+        ax.axhline(trace["targets_n"][0], color="k", ls=":", lw=1, label="finger target")
+        ok = "kept" if res["trials"][0]["stable"] else "dropped"
+        ax.set_title(f"{title} stiffness (object {ok})")
+        ax.set_ylabel("|F| (N)")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time since the motion started (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def run(out_dir: Path, *, quick: bool = False) -> Path:
+    """Run the reproduction into `out_dir` (tables in report.md, fig2_forces.png, raw JSON)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    reps1, reps2 = (1, 1) if quick else (3, 5)
+    table1, table2 = _conditions()
+    if quick:
+        table2 = [c for c in table2 if c.name in ("translate: original", "translate: goal to -1",
+                                                  "rotate: original")]
+    started = time.time()
+    prims = {"translate": _demonstrate("translate", OperatorMotion(), out_dir)}
+    rotation = OperatorMotion(translation_mm=(0, 0, 0), rotation_rpy_deg=(55, 17, 56),
+                              move_s=10.0, duration_s=14.0)
+    if any(c.demo == "rotate" for c in table2):
+        prims["rotate"] = _demonstrate("rotate", rotation, out_dir)
+    results: dict[str, dict[str, Any]] = {}
+    jobs = [(c, reps1, 1) for c in table1] + [(c, reps2, 2) for c in table2]
+    for cond, reps, table in tqdm(jobs, desc="solak", unit="condition"):
+        results[f"{table}:{cond.name}"] = _reproduce(prims[cond.demo], cond, reps)
+
+    lines = ["# Solak & Jamone (2019) in Dexlab simulation", "",
+             f"Quick run: {quick}. Repetitions: Table I {reps1}, Table II {reps2}. "
+             f"Wall time {time.time() - started:.0f} s.", "",
+             f"Stiffness {STIFFNESS_SCALE:.0f} N/m per paper unit; force {FORCE_SCALE} N per "
+             f"paper unit; gain K_k,sim = {GAIN_SCALE:.0f} x K_k,paper (also 1 kHz vs 200 Hz "
+             "updates). e_p, e_R: mean over trials that kept the object; '-' when none did.", "",
+             "DMP fit (max position error reproducing its own demonstration): " + ", ".join(
+                 f"{k} {p.data.fit_error_mm:.2f} mm" for k, p in prims.items()), "",
+             "## Table I: adaptive against static stiffness (translation)", "",
+             "| setting | sim K / K_k | stable | intact | e_p (cm) | e_R (rad) "
+             "| paper stable | paper intact | paper e_p | paper e_R |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for cond in table1:
+        r = results[f"1:{cond.name}"]
+        s = cond.job["settings"]
+        sim = (f"K {s.stiffness:.0f}" if s.adaptive_gain == 0
+               else f"K0 {s.stiffness:.0f}, K_k {s.adaptive_gain:.2f}")
+        ps, pi, pe, pr = PAPER_TABLE1[cond.name]
+        lines.append(f"| {cond.name} | {sim} | {r['stable']}/{reps1} | {r['intact']}/{reps1} | "
+                     f"{_fmt(r['e_p_cm'])} | {_fmt(r['e_r_rad'])} | {ps}/3 | {pi}/3 | "
+                     f"{_fmt(pe)} | {_fmt(pr)} |")
+    lines += ["", "## Table II: generalisation (adaptive, paper K_k 0.001)", "",
+              "| motion / change | x_p (cm) | x_R (rad) | stable | intact | e_p (cm) | e_R (rad) "
+              "| paper x_p | paper x_R | paper e_p | paper e_R |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for cond in table2:
+        r = results[f"2:{cond.name}"]
+        xp, xr = _total_transform(r) if r["trials"][0] else (None, None)
+        pxp, pxr, pe, pr = PAPER_TABLE2[cond.name]
+        lines.append(f"| {cond.name} | {_fmt(xp, 2)} | {_fmt(xr, 2)} | {r['stable']}/{reps2} | "
+                     f"{r['intact']}/{reps2} | {_fmt(r['e_p_cm'], 2)} | {_fmt(r['e_r_rad'], 2)} "
+                     f"| {pxp} | {pxr} | {pe} | {pr} |")
+    fig = _plot_forces(results["1:adaptive 0.001"], results["1:static 40"],
+                       out_dir / "fig2_forces.png")
+    lines += ["", f"![Figure 2]({fig.name})", "",
+              "Figure 2: fingertip force magnitudes (index, middle, ring) during the translation "
+              "with adaptive stiffness (paper K 20, K_k 0.001) and static (paper K 40)."]
+    (out_dir / "results.json").write_text(json.dumps(results))
+    report = out_dir / "report.md"
+    report.write_text("\n".join(lines) + "\n")
+    return report

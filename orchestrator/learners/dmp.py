@@ -1,0 +1,241 @@
+"""Learners of Solak & Jamone's method: learn a DMP from one demonstration, reproduce it.
+
+Trial seeds come from `SeedSequence([job seed, repetition, attempt])`, so the outcome does not
+depend on the order in which workers return results and no generator state needs saving. A
+trial that fails (an executor error, not a dropped object) is asked again with the next
+attempt's seed, up to MAX_ATTEMPTS times.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from orchestrator.dmp import KulviciusDmp, goal_pose, pose_rollout
+from orchestrator.learners.base import Ask, NewPrimitive
+from schemas.dmp import (
+    DmpDemonstrateJob,
+    DmpDemoRequest,
+    DmpDemoResult,
+    DmpExecRequest,
+    DmpExecResult,
+    DmpPrimitiveData,
+    DmpReproduceJob,
+)
+from schemas.jobs import JobSpec, Progress
+from schemas.store import Primitive
+from schemas.trials import TrialResult
+
+MAX_ATTEMPTS = 3
+
+
+def trial_seed(job_seed: int, repetition: int, attempt: int) -> int:
+    """A 32-bit trial seed, independent of the order of results."""
+    return int(np.random.SeedSequence([job_seed, repetition, attempt]).generate_state(1)[0])
+
+
+def fit_primitive(spec: DmpDemonstrateJob, demo: DmpDemoResult) -> DmpPrimitiveData:
+    """Fit one Kulvicius DMP per pose dimension (eqs. 4-8, LWR) to the recorded frames."""
+    times, frames = np.asarray(demo.times_s), np.asarray(demo.frames)
+    dmp = KulviciusDmp.fit(times, frames, n_basis=spec.n_basis)
+    _, again = dmp.rollout(n_samples=len(times))
+    err_mm = float(np.linalg.norm(again[:, :3] - frames[:, :3], axis=1).max() * 1000.0)
+    return DmpPrimitiveData(n_basis=spec.n_basis, slopes=dmp.slopes.tolist(),
+                            offsets=dmp.offsets.tolist(), y0=dmp.y0.tolist(),
+                            goal=dmp.goal.tolist(), tau_s=dmp.tau, demo_times_s=demo.times_s,
+                            demo_frames=demo.frames, grasp=spec.grasp, fit_error_mm=err_mm)
+
+
+def dmp_of(data: DmpPrimitiveData) -> KulviciusDmp:
+    """The DMP a stored primitive describes."""
+    return KulviciusDmp(slopes=np.asarray(data.slopes), offsets=np.asarray(data.offsets),
+                        y0=np.asarray(data.y0), goal=np.asarray(data.goal), tau=data.tau_s)
+
+
+class DmpDemonstrateLearner:
+    """Asks one dmp_demo trial, fits the DMP and emits it (with its demonstration)."""
+
+    def __init__(self, spec: DmpDemonstrateJob, state: dict[str, Any] | None = None) -> None:
+        self.spec = spec
+        st = state or {}
+        self.attempts: int = st.get("attempts", 0)
+        self.pending: bool = st.get("pending", False)
+        self.error: str | None = st.get("error")
+        self.data: DmpPrimitiveData | None = (DmpPrimitiveData.model_validate(st["data"])
+                                              if st.get("data") else None)
+        self.emitted: bool = st.get("emitted", False)
+        self.demo_stable: bool | None = st.get("demo_stable")
+
+    def ask(self) -> list[Ask]:
+        if self.done or self.pending:
+            return []
+        self.pending = True
+        self.attempts += 1
+        spec = self.spec
+        request = DmpDemoRequest(seed=trial_seed(spec.seed, 0, self.attempts), grasp=spec.grasp,
+                                 settings=spec.settings, motion=spec.motion,
+                                 record_hz=spec.record_hz)
+        return [Ask(key=f"demo-{self.attempts}", request=request)]
+
+    def tell(self, key: str, result: TrialResult | None, error: str | None = None) -> None:
+        if key != f"demo-{self.attempts}" or not self.pending:
+            return
+        self.pending = False
+        if not isinstance(result, DmpDemoResult):
+            if self.attempts >= MAX_ATTEMPTS:
+                self.error = f"the demonstration failed {self.attempts} times: {error}"
+            return
+        self.demo_stable = result.stable and result.intact
+        self.data = fit_primitive(self.spec, result)
+
+    @property
+    def done(self) -> bool:
+        return self.data is not None or self.error is not None
+
+    def progress(self) -> Progress:
+        return Progress(done=int(self.done), total=1, unit="demonstrations",
+                        best=None if self.data is None else -self.data.fit_error_mm,
+                        message=self.error or "")
+
+    def take_primitives(self) -> list[NewPrimitive]:
+        if self.data is None or self.emitted:
+            return []
+        self.emitted = True
+        return [NewPrimitive(key="dmp", table=self.spec.table,
+                             quality=-self.data.fit_error_mm, data=self.data)]
+
+    def result(self) -> dict[str, Any]:
+        if self.data is None:
+            return {"error": self.error}
+        return {"fit_error_mm": self.data.fit_error_mm, "samples": len(self.data.demo_times_s),
+                "duration_s": self.data.tau_s, "demo_kept_grasp": self.demo_stable,
+                "start": self.data.y0, "goal": self.data.goal}
+
+    def state(self) -> dict[str, Any]:
+        return {"attempts": self.attempts, "pending": self.pending, "error": self.error,
+                "data": None if self.data is None else self.data.model_dump(mode="json"),
+                "emitted": self.emitted, "demo_stable": self.demo_stable}
+
+    @classmethod
+    def required_primitives(cls, spec: JobSpec) -> list[str]:
+        return []
+
+    @classmethod
+    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> DmpDemonstrateLearner:
+        assert isinstance(spec, DmpDemonstrateJob)
+        return cls(spec)
+
+    @classmethod
+    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> DmpDemonstrateLearner:
+        assert isinstance(spec, DmpDemonstrateJob)
+        return cls(spec, state)
+
+
+def reproduction_plan(spec: DmpReproduceJob, data: DmpPrimitiveData) -> dict[str, Any]:
+    """The reproduced trajectory for the job's start, goal and duration (section III)."""
+    dmp = dmp_of(data)
+    demo_start = np.asarray(data.y0)
+    offset = np.asarray(spec.start_offset_mm) / 1000.0
+    start = demo_start.copy()
+    start[:3] += offset
+    goal = np.asarray(data.goal).copy()
+    if spec.goal_offset_mm is not None:
+        goal[:3] = demo_start[:3] + np.asarray(spec.goal_offset_mm) / 1000.0
+    if spec.goal_rotation_rpy_deg is not None:
+        goal[3:] = goal_pose(start, np.zeros(3), np.asarray(spec.goal_rotation_rpy_deg))[3:]
+    duration = spec.duration_s or data.tau_s
+    times, frames, response = pose_rollout(dmp, start, goal, duration, spec.n_samples)
+    return {"times_s": times.tolist(), "trajectory": frames.tolist(),
+            "start_response": response.tolist(), "goal": goal.tolist()}
+
+
+class DmpReproduceLearner:
+    """Asks one dmp_exec trial per repetition of a stored DMP's reproduction; reports them."""
+
+    def __init__(self, spec: DmpReproduceJob, plan: dict[str, Any],
+                 state: dict[str, Any] | None = None) -> None:
+        self.spec = spec
+        self.plan = plan
+        st = state or {}
+        self.attempts: list[int] = st.get("attempts", [0] * spec.repetitions)
+        self.pending: list[bool] = st.get("pending", [False] * spec.repetitions)
+        self.results: list[dict[str, Any] | None] = st.get("results",
+                                                           [None] * spec.repetitions)
+        self.errors: list[str | None] = st.get("errors", [None] * spec.repetitions)
+
+    def _request(self, rep: int) -> DmpExecRequest:
+        spec = self.spec
+        placed = tuple(a + b for a, b in zip(spec.grasp.object_offset_mm, spec.start_offset_mm,
+                                             strict=True))
+        return DmpExecRequest(seed=trial_seed(spec.seed, rep, self.attempts[rep]),
+                              grasp=spec.grasp.model_copy(update={"object_offset_mm": placed}),
+                              settings=spec.settings, goal_frame=spec.goal_frame, **self.plan)
+
+    def ask(self) -> list[Ask]:
+        asks = []
+        for rep in range(self.spec.repetitions):
+            if self._open(rep) and not self.pending[rep]:
+                self.attempts[rep] += 1
+                self.pending[rep] = True
+                asks.append(Ask(key=f"rep{rep}-{self.attempts[rep]}", request=self._request(rep)))
+        return asks
+
+    def _open(self, rep: int) -> bool:
+        return self.results[rep] is None and self.errors[rep] is None
+
+    def tell(self, key: str, result: TrialResult | None, error: str | None = None) -> None:
+        rep_s, attempt_s = key.removeprefix("rep").split("-")
+        rep, attempt = int(rep_s), int(attempt_s)
+        if attempt != self.attempts[rep] or not self.pending[rep]:
+            return
+        self.pending[rep] = False
+        if isinstance(result, DmpExecResult):
+            self.results[rep] = result.model_dump(mode="json")
+        elif self.attempts[rep] >= MAX_ATTEMPTS:
+            self.errors[rep] = error or "no result"
+
+    @property
+    def done(self) -> bool:
+        return not any(self._open(rep) for rep in range(self.spec.repetitions))
+
+    def progress(self) -> Progress:
+        finished = sum(not self._open(rep) for rep in range(self.spec.repetitions))
+        return Progress(done=finished, total=self.spec.repetitions, unit="repetitions")
+
+    def take_primitives(self) -> list[NewPrimitive]:
+        return []
+
+    def result(self) -> dict[str, Any]:
+        rows = [r for r in self.results if r is not None]
+        kept = [r for r in rows if r["stable"]]
+        return {
+            "dmp_id": self.spec.dmp_id, "repetitions": self.spec.repetitions,
+            "stable": sum(r["stable"] for r in rows), "intact": sum(r["intact"] for r in rows),
+            "e_p_cm": float(np.mean([r["e_p_cm"] for r in kept])) if kept else None,
+            "e_r_rad": float(np.mean([r["e_r_rad"] for r in kept])) if kept else None,
+            "failed": sum(e is not None for e in self.errors), "trials": self.results,
+            "goal": self.plan["goal"],
+        }
+
+    def state(self) -> dict[str, Any]:
+        return {"plan": self.plan, "attempts": self.attempts, "pending": self.pending,
+                "results": self.results, "errors": self.errors}
+
+    @classmethod
+    def required_primitives(cls, spec: JobSpec) -> list[str]:
+        assert isinstance(spec, DmpReproduceJob)
+        return [spec.dmp_id]
+
+    @classmethod
+    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> DmpReproduceLearner:
+        assert isinstance(spec, DmpReproduceJob)
+        prim = primitives.get(spec.dmp_id)
+        if prim is None or not isinstance(prim.data, DmpPrimitiveData):
+            raise ValueError(f"dmp_id: {spec.dmp_id!r} is not a stored DMP primitive")
+        return cls(spec, reproduction_plan(spec, prim.data))
+
+    @classmethod
+    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> DmpReproduceLearner:
+        assert isinstance(spec, DmpReproduceJob)
+        return cls(spec, state["plan"], state)

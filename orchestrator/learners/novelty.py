@@ -1,0 +1,549 @@
+"""Learners of the novelty method (paper 002): SOM calibration and novelty-driven exploration.
+
+`SomCalibrateLearner` babbles the finger, trains the Kohonen map and measures it (section 2.1).
+`NoveltyExploreLearner` runs Figure 4's loop one push at a time, each push chained from the
+previous one's true end state, until bored of every object (sections 2.3-2.4).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from orchestrator.learners.base import Ask, NewPrimitive
+from orchestrator.novelty.rules import (
+    INITIAL_FACE_NOVELTY,
+    PushPrimitive,
+    bored_of_object,
+    choose_face,
+    half_perimeter,
+    normalised_displacement,
+    object_novelty,
+    outward_normals,
+    polygon_centroid,
+    record_movement,
+    resting_pose,
+    update_face_novelty,
+)
+from orchestrator.novelty.som import nearest_px, som_map, train_som
+from orchestrator.optim.base import rng_from_state, rng_state
+from schemas.jobs import JobSpec, Progress
+from schemas.novelty import (
+    KnownShape,
+    NoveltyExploreJob,
+    NoveltyPushRequest,
+    NoveltyPushResult,
+    ObjectPose,
+    Observation,
+    PushPrimitiveData,
+    ShapeData,
+    SomBabbleRequest,
+    SomBabbleResult,
+    SomCalibrateJob,
+    SomData,
+    SomMap,
+)
+from schemas.store import Primitive
+from schemas.trials import TrialResult
+
+MAX_FAILURES = 10
+"""Failed trials in a row after which the current object is given up."""
+
+
+def _stats(errors: list[float]) -> tuple[float | None, float | None]:
+    if not errors:
+        return None, None
+    return float(np.median(errors)), float(np.percentile(errors, 90))
+
+
+class SomCalibrateLearner:
+    """Motor babbling -> Kohonen map -> positioning test, for `som_calibrate` jobs (section 2.1).
+
+    Babbling draws the knuckle angle at random and one flexion angle shared by the middle and
+    distal joints (a tendon-coupled finger): with three free hinges a tip point has a continuum
+    of joint solutions, and a map node averaging several of them is none of them. Each flexion
+    sign gets its own map (curl +1 pushes rightwards, -1 leftwards). The test moves the tip to
+    held-out babbled points through each map and, as a baseline, to the nearest babbled sample.
+    """
+
+    def __init__(self, spec: SomCalibrateJob, state: dict[str, Any] | None = None) -> None:
+        self.spec = spec
+        if state is None:
+            state = {"rng": rng_state(np.random.default_rng(spec.seed)), "phase": "babble",
+                     "asked": False, "pending": [], "samples": [], "maps": [], "tests": {},
+                     "errors": {}, "mm_per_px": None, "emitted": False, "failures": 0}
+        self.s = state
+        self.rng = rng_from_state(state["rng"])
+
+    def _keep_rng(self) -> None:
+        self.s["rng"] = rng_state(self.rng)
+
+    def ask(self) -> list[Ask]:
+        """All babbling batches at once, then all positioning tests at once."""
+        s, spec = self.s, self.spec
+        if s["asked"] or s["phase"] == "done":
+            return []
+        asks: list[Ask] = []
+        if s["phase"] == "babble":
+            n = spec.samples - len(s["samples"])
+            q1 = self.rng.uniform(*np.radians(spec.base_range_deg), n)
+            flex = self.rng.uniform(-math.radians(spec.flex_deg), math.radians(spec.flex_deg), n)
+            poses = [(float(a), float(f), float(f)) for a, f in zip(q1, flex, strict=True)]
+            for i in range(0, n, spec.batch):
+                key = f"babble-{len(s['samples'])}-{i}"
+                asks.append(Ask(key, SomBabbleRequest(world=spec.world,
+                                                      joints=poses[i:i + spec.batch])))
+        else:
+            for key, test in s["tests"].items():
+                if test["mode"] == "som":
+                    req = SomBabbleRequest(world=spec.world, targets_px=test["targets"],
+                                           som=SomMap(**s["maps"][test["map"]]))
+                else:
+                    req = SomBabbleRequest(world=spec.world, joints=test["joints"])
+                asks.append(Ask(key, req))
+        s["pending"] = [a.key for a in asks]
+        s["asked"] = True
+        self._keep_rng()
+        return asks
+
+    def tell(self, key: str, result: TrialResult | None, error: str | None = None) -> None:
+        """Collect babbled samples or test errors; a failed batch is asked again."""
+        s = self.s
+        if key not in s["pending"]:
+            return
+        s["pending"].remove(key)
+        if not isinstance(result, SomBabbleResult):
+            s["failures"] += 1
+        elif s["phase"] == "babble":
+            s["mm_per_px"] = result.mm_per_px
+            s["samples"] += [[list(tip), list(q)] for tip, q in
+                             zip(result.tip_px, result.joints, strict=True) if tip is not None]
+        else:
+            test = s["tests"][key]
+            s["errors"][key] = [float(math.hypot(seen[0] - t[0], seen[1] - t[1]))
+                                for seen, t in zip(result.tip_px, test["targets"], strict=True)
+                                if seen is not None]
+        if s["pending"]:
+            return
+        s["asked"] = False
+        if s["phase"] == "babble":
+            if len(s["samples"]) < 2 * self.spec.rows * self.spec.cols // 4 and s["failures"] < 3:
+                return
+            self._train()
+        elif s["phase"] == "test":
+            if len(s["errors"]) < len(s["tests"]):
+                return
+            s["phase"] = "done"
+
+    def _train(self) -> None:
+        """One map per flexion sign, trained on all but the held-out test points."""
+        s, spec = self.s, self.spec
+        samples = s["samples"]
+        for curl in (1, -1):
+            own = [x for x in samples if (x[1][1] >= 0) == (curl == 1)]
+            if len(own) < 8:
+                continue
+            order = self.rng.permutation(len(own))
+            n_test = min(spec.test_points // 2, len(own) // 4)
+            test = [own[i] for i in order[:n_test]]
+            train = [own[i] for i in order[n_test:]]
+            px = np.array([x[0] for x in train])
+            q = np.array([x[1] for x in train])
+            w_px, w_q = train_som(px, q, spec.rows, spec.cols, spec.epochs, self.rng)
+            m = som_map(w_px, w_q, spec.rows, spec.cols)
+            m.curl = curl
+            s["maps"].append(m.model_dump(mode="json"))
+            if test:
+                targets = [x[0] for x in test]
+                nearest = [train[int(np.argmin(np.hypot(*(px - t).T)))][1] for t in targets]
+                i = len(s["maps"]) - 1
+                s["tests"][f"test-som-{curl}"] = {"mode": "som", "map": i, "targets": targets}
+                s["tests"][f"test-nearest-{curl}"] = {"mode": "nearest", "map": i,
+                                                      "targets": targets, "joints": nearest}
+        s["phase"] = "test" if s["tests"] else "done"
+        self._keep_rng()
+
+    @property
+    def done(self) -> bool:
+        return self.s["phase"] == "done"
+
+    def progress(self) -> Progress:
+        s = self.s
+        return Progress(done=len(s["samples"]), total=self.spec.samples, unit="samples seen",
+                        message=f"phase {s['phase']}")
+
+    def _errors(self, mode: str) -> list[float]:
+        s = self.s
+        return [e for k, errs in s["errors"].items() if s["tests"][k]["mode"] == mode
+                for e in errs]
+
+    def som_data(self) -> SomData:
+        """The trained maps with their measured positioning error."""
+        med, p90 = _stats(self._errors("som"))
+        base, _ = _stats(self._errors("nearest"))
+        mmpx = self.s["mm_per_px"] or 0.0
+        return SomData(world=self.spec.world, maps=[SomMap(**m) for m in self.s["maps"]],
+                       samples_seen=len(self.s["samples"]), error_px_median=med,
+                       error_px_p90=p90, error_mm_median=None if med is None else med * mmpx,
+                       nearest_sample_px_median=base)
+
+    def take_primitives(self) -> list[NewPrimitive]:
+        """The "som" primitive, once, when done."""
+        if not self.done or self.s["emitted"] or not self.s["maps"]:
+            return []
+        self.s["emitted"] = True
+        data = self.som_data()
+        return [NewPrimitive(key="som", table=self.spec.table, quality=data.error_px_median,
+                             data=data)]
+
+    def result(self) -> dict[str, Any]:
+        """Samples seen and positioning errors (px and mm)."""
+        d = self.som_data() if self.s["maps"] else None
+        return {"samples_seen": len(self.s["samples"]), "maps": len(self.s["maps"]),
+                **({} if d is None else d.model_dump(include={
+                    "error_px_median", "error_px_p90", "error_mm_median",
+                    "nearest_sample_px_median"}))}
+
+    def state(self) -> dict[str, Any]:
+        self._keep_rng()
+        return self.s
+
+    @classmethod
+    def required_primitives(cls, spec: JobSpec) -> list[str]:
+        return []
+
+    @classmethod
+    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomCalibrateLearner:
+        if not isinstance(spec, SomCalibrateJob):
+            raise ValueError(f"SomCalibrateLearner runs som_calibrate jobs, not {spec.kind}")
+        return cls(spec)
+
+    @classmethod
+    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> SomCalibrateLearner:
+        if not isinstance(spec, SomCalibrateJob):
+            raise ValueError(f"SomCalibrateLearner runs som_calibrate jobs, not {spec.kind}")
+        return cls(spec, state)
+
+
+def face_reachability(obs: Observation, som: SomData, approach_mm: float) -> list[bool]:
+    """Which faces the finger can start a push on (section 4: others are ignored for now).
+
+    A face is out of reach when it looks down (it lies on the mat) or when the approach point
+    off its middle is farther than `reach_px` from every node of the map for its push direction.
+    """
+    px = np.asarray(obs.vertices_px)
+    mm = np.asarray(obs.vertices_mm)
+    normals = outward_normals(mm)
+    scale = float(np.mean(np.hypot(*(np.roll(px, -1, 0) - px).T)) /
+                  max(np.mean(np.hypot(*(np.roll(mm, -1, 0) - mm).T)), 1e-9))
+    out = []
+    for j, n in enumerate(normals):
+        if n[1] < -0.7:
+            out.append(False)
+            continue
+        mid = (px[j] + px[(j + 1) % len(px)]) / 2.0
+        start = mid + np.array([n[0], -n[1]]) * approach_mm * scale
+        m = som.map_for(curl_for(n))
+        out.append(bool(nearest_px(m, start)[0] <= m.reach_px))
+    return out
+
+
+def curl_for(normal: np.ndarray) -> int:
+    """The flexion sign for pushing a face with this outward normal: toward +x curls +1."""
+    return 1 if normal[0] <= 1e-9 else -1
+
+
+class NoveltyExploreLearner:
+    """Figure 4's primitive generation: choose the most novel reachable face, push it at a random
+    point, evaluate (Figure 3), merge or add a primitive, until bored; then the next object.
+
+    Sequential: one trial at a time, each starting from the previous trial's true end state. An
+    observation trial (no push) opens each object and follows every re-placement; an object
+    pushed out of the workspace (lost from view, or with no face in reach) is put back at a
+    random x on a random face. Observations whose shape is not the object's (a polygon caught
+    mid-fall) are re-placed the same way. Shapes and their primitives are emitted at the end.
+    """
+
+    def __init__(self, spec: NoveltyExploreJob, som: SomData,
+                 state: dict[str, Any] | None = None) -> None:
+        self.spec = spec
+        self.som = som
+        if state is None:
+            rng = np.random.default_rng(spec.seed)
+            state = {"object": 0, "pose": None, "obs": None, "shape": None, "pending": None,
+                     "pushes": 0, "object_pushes": 0, "failures": 0, "stuck": 0,
+                     "shapes": [], "log": [], "objects": [], "emitted": False, "done": False}
+            self.rng = rng
+            state["pose"] = self._random_pose(0)
+        else:
+            self.rng = rng_from_state(state["rng"])
+        self.s = state
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _random_pose(self, obj: int) -> dict[str, float]:
+        shape = self.spec.objects[obj]
+        poly = np.asarray(shape.polygon_mm, dtype=float)
+        poly = poly - polygon_centroid(poly)
+        face = int(self.rng.integers(len(poly)))
+        return resting_pose(poly, face, float(self.rng.uniform(*self.spec.start_x_range_mm)))
+
+    def _entry(self) -> dict[str, Any]:
+        return self.s["shapes"][self.s["shape"]]
+
+    def _request(self, face: int | None, ratio: float = 0.5, curl: int = 1) -> NoveltyPushRequest:
+        s, spec = self.s, self.spec
+        known = [KnownShape(key=e["key"], vertices_px=e["vertices_px"]) for e in s["shapes"]]
+        return NoveltyPushRequest(
+            world=spec.world, shape=spec.objects[s["object"]], start=ObjectPose(**s["pose"]),
+            face=face, ratio=ratio, som=None if face is None else self.som.map_for(curl),
+            known_shapes=known, match_threshold=spec.match_threshold,
+            seed=int(self.rng.integers(0, 2**32)))
+
+    def _replace(self) -> None:
+        """Put the object back at a random pose; it must be looked at again."""
+        self.s["pose"] = self._random_pose(self.s["object"])
+        self.s["obs"] = None
+        self.s["stuck"] += 1
+
+    def _finish_object(self, reason: str) -> None:
+        s = self.s
+        s["objects"].append({"object": s["object"], "name": self.spec.objects[s["object"]].name,
+                             "shape": None if s["shape"] is None else self._entry()["key"],
+                             "pushes": s["object_pushes"], "reason": reason})
+        if s["shape"] is not None:
+            self._entry()["bored"] = reason == "bored"
+        s["object"] += 1
+        s["object_pushes"] = s["stuck"] = 0
+        s["shape"] = s["obs"] = None
+        if s["object"] >= len(self.spec.objects):
+            s["done"] = True
+        else:
+            s["pose"] = self._random_pose(s["object"])
+
+    # -- protocol --------------------------------------------------------------------------
+    def ask(self) -> list[Ask]:
+        """One trial: look at a freshly placed object, or push the most novel reachable face."""
+        s = self.s
+        if s["done"] or s["pending"] is not None:
+            return []
+        while s["obs"] is not None:
+            obs = Observation(**s["obs"])
+            reach = face_reachability(obs, self.som, self.spec.world.approach_mm)
+            face = choose_face(self._entry()["face_novelty"], reach, self.spec.face_boredom,
+                               self.rng)
+            if face is not None:
+                normal = outward_normals(np.asarray(obs.vertices_mm))[face]
+                ratio = float(self.rng.uniform(*self.spec.ratio_range))
+                key = f"push-{s['pushes']}"
+                s["pending"] = {"key": key, "face": face, "ratio": ratio}
+                self._keep_rng()
+                return [Ask(key, self._request(face, ratio, curl_for(normal)))]
+            if s["stuck"] >= 5:
+                self._finish_object("no reachable face")
+                if s["done"]:
+                    self._keep_rng()
+                    return []
+            else:
+                self._replace()
+        key = f"look-{s['pushes']}-{len(s['log'])}-{s['stuck']}"
+        s["pending"] = {"key": key, "face": None}
+        self._keep_rng()
+        return [Ask(key, self._request(None))]
+
+    def tell(self, key: str, result: TrialResult | None, error: str | None = None) -> None:
+        """Evaluate the push (Figure 3), update novelty and primitives, chain the end state."""
+        s = self.s
+        pending = s["pending"]
+        if pending is None or key != pending["key"]:
+            return
+        s["pending"] = None
+        if not isinstance(result, NoveltyPushResult):
+            s["failures"] += 1
+            if s["failures"] >= MAX_FAILURES:
+                self._finish_object("failed trials")
+            else:
+                self._replace()
+            self._keep_rng()
+            return
+        s["failures"] = 0
+        if pending["face"] is None:
+            self._look(result)
+        else:
+            self._evaluate(pending["face"], pending["ratio"], result)
+        self._keep_rng()
+
+    def _look(self, result: NoveltyPushResult) -> None:
+        """An observation: find or add the shape in the memory; re-place if it is not usable."""
+        s = self.s
+        s["pose"] = result.true_start.model_dump()
+        obs = result.before
+        if not obs.found or obs.touches_border:
+            self._replace()
+            return
+        key = result.match.key
+        if key is None:
+            if s["shape"] is not None:
+                self._replace()
+                return
+            s["shapes"].append({
+                "key": f"shape-{len(s['shapes'])}", "name": self.spec.objects[s["object"]].name,
+                "vertices_px": [list(v) for v in obs.vertices_px], "hu": list(obs.hu),
+                "face_novelty": [INITIAL_FACE_NOVELTY] * len(obs.vertices_px),
+                "primitives": [], "trials": 0, "bored": False})
+            index = len(s["shapes"]) - 1
+        else:
+            index = next(i for i, e in enumerate(s["shapes"]) if e["key"] == key)
+            if s["shape"] is not None and index != s["shape"]:
+                self._replace()
+                return
+        s["shape"] = index
+        s["obs"] = obs.model_dump()
+
+    def _evaluate(self, face: int, ratio: float, result: NoveltyPushResult) -> None:
+        s, spec = self.s, self.spec
+        entry = self._entry()
+        before, after = result.before, result.after
+        f_before = entry["face_novelty"][face]
+        record: dict[str, Any] = {
+            "push": s["pushes"], "object": s["object"], "shape": entry["key"], "face": face,
+            "ratio": ratio, "outcome": result.outcome, "moved": result.moved,
+            "start": result.true_start.model_dump(), "end": result.true_end.model_dump(),
+            "rotation_deg": result.rotation_deg, "primitive": None}
+        if result.moved and after.found and before.found:
+            shift = (after.pose.x_mm - before.pose.x_mm, after.pose.z_mm - before.pose.z_mm)
+            size = half_perimeter(np.asarray(before.vertices_mm))
+            q = normalised_displacement(shift, result.rotation_deg, size)
+            prims = [PushPrimitive(**p) for p in entry["primitives"]]
+            evaluation, index, count = record_movement(
+                prims, q, face, ratio, before.pose.model_dump(), shift, result.rotation_deg,
+                spec.merge_dot)
+            entry["primitives"] = [p.to_dict() for p in prims]
+            record.update(primitive=index, displacement=[float(v) for v in q])
+        elif result.moved:
+            evaluation, count = "unreachable", 0
+        else:
+            evaluation = "unreachable" if result.outcome == "unreachable" else "no_movement"
+            count = 0
+        entry["face_novelty"][face] = update_face_novelty(f_before, evaluation, count,
+                                                          spec.a, spec.b)
+        entry["trials"] += 1
+        record.update(evaluation=evaluation, novelty_before=f_before,
+                      novelty_after=entry["face_novelty"][face],
+                      object_novelty=object_novelty(entry["face_novelty"]))
+        s["log"].append(record)
+        s["pushes"] += 1
+        s["object_pushes"] += 1
+        s["pose"] = result.true_end.model_dump()
+        s["stuck"] = 0
+        if bored_of_object(entry["face_novelty"], spec.object_boredom):
+            self._finish_object("bored")
+            return
+        if s["object_pushes"] >= spec.max_trials:
+            self._finish_object("max_trials")
+            return
+        usable = (after.found and not after.touches_border and result.outcome != "lost"
+                  and len(after.vertices_px) == len(entry["face_novelty"]))
+        if usable and any(face_reachability(after, self.som, spec.world.approach_mm)):
+            s["obs"] = after.model_dump()
+        elif usable:
+            self._replace()
+        else:
+            s["obs"] = None
+            if not after.found or after.touches_border or result.outcome == "lost":
+                self._replace()
+
+    def _keep_rng(self) -> None:
+        self.s["rng"] = rng_state(self.rng)
+
+    @property
+    def done(self) -> bool:
+        return bool(self.s["done"])
+
+    def progress(self) -> Progress:
+        s = self.s
+        nov = object_novelty(self._entry()["face_novelty"]) if s["shape"] is not None else None
+        return Progress(done=s["pushes"], total=self.spec.max_trials * len(self.spec.objects),
+                        unit="pushes", best=nov,
+                        message=f"object {min(s['object'] + 1, len(self.spec.objects))}"
+                                f"/{len(self.spec.objects)}, {len(s['shapes'])} shapes")
+
+    def take_primitives(self) -> list[NewPrimitive]:
+        """Every shape and its push primitives, once, when the run is over."""
+        s = self.s
+        if not s["done"] or s["emitted"]:
+            return []
+        s["emitted"] = True
+        out = []
+        for e in s["shapes"]:
+            keys = [f"{e['key']}.p{i}" for i in range(len(e["primitives"]))]
+            out.append(NewPrimitive(key=e["key"], table=self.spec.table,
+                                    quality=object_novelty(e["face_novelty"]),
+                                    data=shape_data(e, keys)))
+            for k, p in zip(keys, e["primitives"], strict=True):
+                out.append(NewPrimitive(key=k, table=self.spec.table, quality=None,
+                                        data=push_primitive_data(e["key"], p)))
+        return out
+
+    def result(self) -> dict[str, Any]:
+        """Per object: pushes until bored; per shape: vertices, face novelty, primitives."""
+        s = self.s
+        return {"pushes": s["pushes"], "objects": s["objects"],
+                "shapes": [{"key": e["key"], "name": e["name"], "trials": e["trials"],
+                            "face_novelty": e["face_novelty"],
+                            "primitives": len(e["primitives"])} for e in s["shapes"]]}
+
+    def state(self) -> dict[str, Any]:
+        """The learner's state with the SOM it was given, so a resume needs no store read."""
+        self._keep_rng()
+        return {**self.s, "som": self.som.model_dump(mode="json")}
+
+    @classmethod
+    def required_primitives(cls, spec: JobSpec) -> list[str]:
+        """The SOM that moves the finger."""
+        if not isinstance(spec, NoveltyExploreJob):
+            raise ValueError(f"NoveltyExploreLearner runs novelty_explore jobs, not {spec.kind}")
+        return [spec.som_id]
+
+    @classmethod
+    def _som(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomData:
+        if not isinstance(spec, NoveltyExploreJob):
+            raise ValueError(f"NoveltyExploreLearner runs novelty_explore jobs, not {spec.kind}")
+        prim = primitives.get(spec.som_id)
+        if prim is None or not isinstance(prim.data, SomData):
+            raise ValueError(f"som_id {spec.som_id!r} does not name a stored SOM")
+        som = prim.data
+        if (som.world.image_width, som.world.image_height) != (
+                spec.world.image_width, spec.world.image_height):
+            raise ValueError("the SOM was calibrated for another camera resolution")
+        return som
+
+    @classmethod
+    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> NoveltyExploreLearner:
+        return cls(spec, cls._som(spec, primitives))
+
+    @classmethod
+    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> NoveltyExploreLearner:
+        """Resume; the SOM travels in the checkpoint so no store read is needed."""
+        return cls(spec, SomData(**state["som"]), {k: v for k, v in state.items()
+                                                    if k != "som"})
+
+
+def shape_data(entry: dict[str, Any], primitive_keys: list[str]) -> ShapeData:
+    """The store form of a shape of the memory."""
+    return ShapeData(key=entry["key"], name=entry["name"],
+                     vertices_px=[tuple(v) for v in entry["vertices_px"]], hu=entry["hu"],
+                     face_novelty=entry["face_novelty"],
+                     object_novelty=object_novelty(entry["face_novelty"]),
+                     primitive_keys=primitive_keys, trials=entry["trials"], bored=entry["bored"])
+
+
+def push_primitive_data(shape_key: str, p: dict[str, Any]) -> PushPrimitiveData:
+    """The store form of a push primitive, with the mean move it made."""
+    shift = np.mean(np.asarray(p["shifts_mm"], dtype=float), axis=0)
+    return PushPrimitiveData(shape_key=shape_key, face=p["face"],
+                             displacement=tuple(p["displacement"]),
+                             target_points=p["target_points"], origin=ObjectPose(**p["origin"]),
+                             shift_mm=(float(shift[0]), float(shift[1])),
+                             rotation_deg=float(np.mean(p["rotations_deg"])))

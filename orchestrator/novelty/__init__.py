@@ -1,0 +1,1 @@
+"""The novelty method's pure parts (paper 002): Kohonen map, novelty rules, sequencer."""

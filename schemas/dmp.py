@@ -1,0 +1,249 @@
+"""Wire models of the Solak & Jamone method: spring grasps, demonstrations, DMPs, reproduction.
+
+Poses are the paper's 9 numbers (section III): position (m, hand frame), then the first two
+axes of the rotation matrix; the third axis is their cross product. Forces are in newtons and
+spring stiffness in N/m (the paper's own units were uncalibrated; FACTS.md).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from schemas.base import Finite, JobSpecBase, TrialRequestBase, TrialResultBase, Wire
+from schemas.es import ObjectSpec
+
+Vec3 = tuple[Finite, Finite, Finite]
+Pose9 = list[Finite]
+
+MEDIUM_PRISM = ObjectSpec(shape="box", size_mm=(44.0, 150.0, 34.0), mass_g=100.0, name="medium")
+"""The paper's demonstration object (section IV-A); the grasped faces are normal to x."""
+
+
+def _check_poses(poses: list[list[float]], field: str) -> None:
+    for i, pose in enumerate(poses):
+        if len(pose) != 9:
+            raise ValueError(f"{field}[{i}]: a pose is 9 numbers (position, x axis, y axis)")
+
+
+class DmpGrasp(Wire):
+    """The object and the human-placed fingertip grasp (index, middle, ring, thumb)."""
+
+    object: ObjectSpec = MEDIUM_PRISM
+    contacts_mm: list[Vec3] | None = Field(
+        None, description="Fingertip contact points in the object frame (mm), index, middle, "
+        "ring, thumb; None is the hand's default grasp on the two yz faces.")
+    contact_jitter_mm: Finite = Field(
+        1.0, ge=0, le=10, description="Random shift of every contact along its face (the "
+        "paper's repetitions with slightly different human grasps), drawn from the trial seed.")
+    object_offset_mm: Vec3 = Field((0.0, 0.0, 0.0), description="Where the object is placed, "
+                                   "relative to the hand's default grasp position (mm).")
+    timestep_s: Finite = Field(0.002, gt=0, le=0.005)
+
+    @model_validator(mode="after")
+    def _box(self) -> DmpGrasp:
+        if self.object.shape != "box":
+            raise ValueError("object.shape: the spring-grasp hand holds rectangular prisms only")
+        if self.contacts_mm is not None and len(self.contacts_mm) != 4:
+            raise ValueError("contacts_mm: give four contacts (index, middle, ring, thumb)")
+        return self
+
+
+class VsfSettings(Wire):
+    """Virtual springs (eq. 2), adaptive stiffness (section III-A.3) and the force sensors."""
+
+    stiffness: Finite = Field(400.0, gt=0, le=100_000, description="Initial/static K_g (N/m).")
+    adaptive_gain: Finite = Field(
+        0.0, ge=0, le=1000, description="K_k: stiffness change (N/m) per newton of force "
+        "error per 2 ms control step; 0 keeps the stiffness static.")
+    target_stiffness: Finite = Field(
+        1100.0, gt=0, le=100_000, description="Force setpoints are the springs' squeezing forces "
+        "at activation with this common stiffness (balanced: the thumb's equals the fingers').")
+    l_k: Finite = Field(0.9, gt=0.5, le=1.0, description="Rest-length ratio of eq. (2).")
+    force_noise_n: Finite = Field(0.02, ge=0, le=5, description="Sensor white noise per axis.")
+    force_bias_n: Finite = Field(0.01, ge=0, le=5, description="Per-trial sensor bias per axis.")
+
+
+class OperatorMotion(Wire):
+    """An operator's object motion relative to the grasp's start, in the hand frame.
+
+    Scripted: a minimum-jerk translation and roll-pitch-yaw rotation over `move_s`, held until
+    `duration_s`. Given: `times_s` with `poses` (T x 9; the first is the identity pose) from a
+    user's CSV, NumPy or MCAP file (orchestrator.dmp.trajectory_io reads them).
+    """
+
+    translation_mm: Vec3 = (-23.7, 0.0, 0.0)
+    rotation_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+    move_s: Finite = Field(6.0, gt=0, le=60)
+    duration_s: Finite = Field(10.0, gt=0, le=60)
+    times_s: list[Finite] | None = Field(None, max_length=20_000)
+    poses: list[Pose9] | None = Field(None, max_length=20_000)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> OperatorMotion:
+        if self.move_s > self.duration_s:
+            raise ValueError("move_s: the move must fit in duration_s")
+        if (self.times_s is None) != (self.poses is None):
+            raise ValueError("times_s and poses: give both or neither")
+        if self.poses is not None and self.times_s is not None:
+            if len(self.poses) != len(self.times_s) or len(self.times_s) < 2:
+                raise ValueError("poses: one pose per time, at least two")
+            if any(b <= a for a, b in zip(self.times_s, self.times_s[1:], strict=False)):
+                raise ValueError("times_s: times must increase")
+            if self.times_s[-1] - self.times_s[0] > 60:
+                raise ValueError("times_s: a demonstration lasts at most 60 s")
+            _check_poses(self.poses, "poses")
+        return self
+
+
+class ForceTrace(Wire):
+    """Measured fingertip force magnitudes (N) and spring stiffness (N/m), downsampled."""
+
+    times_s: list[float]
+    forces_n: list[list[float]] = Field(description="(T, 4): index, middle, ring, thumb.")
+    stiffness: list[list[float]]
+    targets_n: list[float]
+
+
+class DmpDemoRequest(TrialRequestBase):
+    """Record a demonstration: springs hold the object while the operator's motion moves it."""
+
+    kind: Literal["dmp_demo"] = "dmp_demo"
+    grasp: DmpGrasp = DmpGrasp()
+    settings: VsfSettings = VsfSettings()
+    motion: OperatorMotion = OperatorMotion()
+    record_hz: Finite = Field(30.0, gt=0, le=500, description="The authors recorded at 30 Hz.")
+
+
+class DmpDemoResult(TrialResultBase):
+    """The recorded virtual-frame trajectory (eq. 1) with its timestamps."""
+
+    kind: Literal["dmp_demo"] = "dmp_demo"
+    times_s: list[float]
+    frames: list[list[float]] = Field(description="(T, 9) virtual frames in the hand frame.")
+    stable: bool
+    intact: bool
+    trace: ForceTrace
+
+
+class DmpExecRequest(TrialRequestBase):
+    """Execute a reproduced object trajectory on a fresh grasp and score its final pose.
+
+    The worker observes the grasp's start frame and re-anchors the trajectory there: with
+    `goal_frame="hand"` by the DMP's own start response (the goal stays where it is in the hand
+    frame); with "start" the whole motion moves with the start (another object's grasp).
+    """
+
+    kind: Literal["dmp_exec"] = "dmp_exec"
+    grasp: DmpGrasp = DmpGrasp()
+    settings: VsfSettings = VsfSettings()
+    times_s: list[Finite] = Field(min_length=2, max_length=20_000)
+    trajectory: list[Pose9] = Field(min_length=2, max_length=20_000)
+    start_response: list[Finite] = Field(min_length=2, max_length=20_000, description=(
+        "A(t): how the trajectory moves per unit change of its start (DMPs are affine in y0)."))
+    goal: Pose9
+    goal_frame: Literal["hand", "start"] = "hand"
+    trace_hz: Finite = Field(10.0, gt=0, le=100)
+
+    @model_validator(mode="after")
+    def _shapes(self) -> DmpExecRequest:
+        n = len(self.times_s)
+        if len(self.trajectory) != n or len(self.start_response) != n:
+            raise ValueError("trajectory and start_response: one row per time")
+        if any(b <= a for a, b in zip(self.times_s, self.times_s[1:], strict=False)):
+            raise ValueError("times_s: times must increase")
+        if self.times_s[-1] - self.times_s[0] > 60:
+            raise ValueError("times_s: a reproduction lasts at most 60 s")
+        _check_poses(self.trajectory, "trajectory")
+        _check_poses([self.goal], "goal")
+        return self
+
+
+class DmpExecResult(TrialResultBase):
+    """Final errors of the virtual frame against the goal (Table I/II), and the grasp's fate."""
+
+    kind: Literal["dmp_exec"] = "dmp_exec"
+    e_p_cm: float = Field(description="|p_final - p_goal| of the virtual frame (cm).")
+    e_r_rad: float = Field(description="Angle of R_goal^T R_final (rad).")
+    stable: bool = Field(description="The object was not dropped.")
+    intact: bool = Field(description="Every fingertip kept its contact.")
+    start_frame: list[float]
+    final_frame: list[float]
+    goal: list[float] = Field(description="The goal the errors are measured against.")
+    object_displacement_mm: list[float]
+    trace: ForceTrace
+
+
+class DmpDemonstrateJob(JobSpecBase):
+    """Record one demonstration, fit one DMP per pose dimension, store both."""
+
+    kind: Literal["dmp_demonstrate"] = "dmp_demonstrate"
+    grasp: DmpGrasp = DmpGrasp()
+    settings: VsfSettings = VsfSettings()
+    motion: OperatorMotion = OperatorMotion()
+    n_basis: int = Field(12, ge=2, le=200, description="Kernels per dimension (eq. 8).")
+    record_hz: Finite = Field(30.0, gt=0, le=500)
+    table: str = Field("default", min_length=1, max_length=100)
+
+
+class DmpReproduceJob(JobSpecBase):
+    """Reproduce a stored DMP with a new start, goal, duration, object or stiffness."""
+
+    kind: Literal["dmp_reproduce"] = "dmp_reproduce"
+    dmp_id: str = Field(min_length=1, max_length=200)
+    grasp: DmpGrasp = DmpGrasp()
+    settings: VsfSettings = VsfSettings(adaptive_gain=0.05)
+    start_offset_mm: Vec3 = Field((0.0, 0.0, 0.0), description="New start, relative to the "
+                                  "demonstration's start (the object is placed there).")
+    goal_offset_mm: Vec3 | None = Field(None, description="New goal position relative to the "
+                                        "demonstration's start; None keeps the demonstrated.")
+    goal_rotation_rpy_deg: Vec3 | None = Field(None, description="New goal rotation relative "
+                                               "to the start; None keeps the demonstrated.")
+    duration_s: Finite | None = Field(None, gt=0, le=60, description="None keeps the "
+                                      "demonstration's duration.")
+    goal_frame: Literal["hand", "start"] = "hand"
+    repetitions: int = Field(3, ge=1, le=100)
+    n_samples: int = Field(301, ge=2, le=20_000)
+
+
+class DmpPrimitiveData(Wire):
+    """A learned DMP (eqs. 4-8 parameters) with the demonstration it came from."""
+
+    kind: Literal["dmp"] = "dmp"
+    n_basis: int
+    slopes: list[list[float]] = Field(description="(9, N) local line slopes a_i (LWR).")
+    offsets: list[list[float]] = Field(description="(9, N) local line offsets b_i (LWR).")
+    y0: list[float]
+    goal: list[float]
+    tau_s: float
+    demo_times_s: list[float]
+    demo_frames: list[list[float]]
+    grasp: DmpGrasp
+    fit_error_mm: float = Field(description="Max position error of the DMP reproducing its "
+                                "own demonstration (mm).")
+
+
+class DmpRolloutQuery(Wire):
+    """The trajectory of stored DMP `primitive_id` for a start, goal and duration."""
+
+    method: Literal["dmp_rollout"] = "dmp_rollout"
+    primitive_id: str = Field(min_length=1, max_length=200)
+    start: Pose9 | None = Field(None, description="None is the demonstration's start.")
+    goal: Pose9 | None = Field(None, description="None is the demonstration's goal.")
+    duration_s: Finite | None = Field(None, gt=0, le=600)
+    n_samples: int = Field(301, ge=2, le=20_000)
+
+    @model_validator(mode="after")
+    def _poses(self) -> DmpRolloutQuery:
+        _check_poses([p for p in (self.start, self.goal) if p is not None], "start/goal")
+        return self
+
+
+class DmpRolloutAnswer(Wire):
+    """The reproduced poses (rotation axes re-orthonormalised) and the start response A(t)."""
+
+    method: Literal["dmp_rollout"] = "dmp_rollout"
+    times_s: list[float]
+    frames: list[list[float]]
+    start_response: list[float]

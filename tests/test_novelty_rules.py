@@ -1,0 +1,210 @@
+"""The novelty rules of paper 002 (sections 2.3-2.4): each outcome of Figure 3, eq. 2 and
+boredom, eq. 12 merging, face choice; the explore learner's local loop until bored; the store
+lookups of shapes and push primitives; the primitive sequencer."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from orchestrator.learners.base import NewPrimitive
+from orchestrator.learners.novelty import NoveltyExploreLearner, SomCalibrateLearner
+from orchestrator.local import run_local
+from orchestrator.novelty.rules import (
+    PushPrimitive,
+    bored_of_object,
+    choose_face,
+    normalised_displacement,
+    object_novelty,
+    outward_normals,
+    record_movement,
+    resting_pose,
+    update_face_novelty,
+)
+from orchestrator.novelty.sequencer import plan_push, wrap
+from schemas.novelty import (
+    SHAPES,
+    NoveltyExploreJob,
+    ObjectPose,
+    PushPrimitiveData,
+    PushPrimitivesQuery,
+    PushWorld,
+    ShapeData,
+    ShapeMatchQuery,
+    SomCalibrateJob,
+)
+from schemas.store import Primitive, Provenance
+from services.store.db import PrimitiveDB
+from services.store.lookups import LOOKUPS, LookupFailed
+from workers.executors.novelty import NoveltyPushExecutor, SomBabbleExecutor
+
+
+# -- Figure 3 and eq. 3 ----------------------------------------------------------------------
+def test_new_primitive_adds_half():
+    assert update_face_novelty(0.5, "new_primitive") == pytest.approx(1.0)
+    assert update_face_novelty(0.8, "new_primitive") == 1.0  # novelty stays in [0, 1]
+
+
+def test_similar_movement_follows_eq3_with_squared_count():
+    a, b = 0.01, 0.05
+    assert update_face_novelty(0.5, "similar", 1, a, b) == pytest.approx(0.54)
+    assert update_face_novelty(0.5, "similar", 2, a, b) == pytest.approx(0.51)
+    assert update_face_novelty(0.5, "similar", 3, a, b) == pytest.approx(0.46)
+    assert update_face_novelty(0.5, "similar", 6, a, b) == pytest.approx(0.19)
+    assert update_face_novelty(0.5, "similar", 3, 0.02, 0.0) == pytest.approx(0.32)
+
+
+def test_no_movement_subtracts_a_fifth_and_unreachable_a_tenth():
+    assert update_face_novelty(0.5, "no_movement") == pytest.approx(0.3)
+    assert update_face_novelty(0.5, "unreachable") == pytest.approx(0.4)
+    assert update_face_novelty(0.05, "no_movement") == 0.0
+
+
+def test_object_novelty_is_the_mean_face_novelty_and_boredom_its_threshold():
+    table1 = [0.5, 0.0, 0.0, 0.5]  # the paper's final face novelty of the block
+    assert object_novelty(table1) == pytest.approx(0.25)
+    assert bored_of_object(table1, 0.3) and not bored_of_object([0.5] * 4, 0.3)
+
+
+# -- eq. 9 and eq. 12 ------------------------------------------------------------------------
+def test_displacement_is_unit_and_tipping_differs_from_sliding():
+    slide = normalised_displacement((40.0, 0.2), 0.5, 64.0)
+    tip = normalised_displacement((35.0, -6.0), -90.0, 64.0)
+    assert np.linalg.norm(slide) == pytest.approx(1) and np.linalg.norm(tip) == pytest.approx(1)
+    assert slide[0] > 0.99 and tip[2] < -0.5
+    assert float(slide @ tip) < 0.85
+
+
+def test_merging_needs_a_similar_direction_and_the_same_face():
+    prims: list[PushPrimitive] = []
+    origin = ObjectPose().model_dump()
+    q = np.array([1.0, 0.0, 0.0])
+    assert record_movement(prims, q, 2, 0.7, origin, (40, 0), 0)[0] == "new_primitive"
+    near = np.array([0.9, 0.3, 0.0]) / np.linalg.norm([0.9, 0.3, 0.0])  # m = 0.949
+    assert record_movement(prims, near, 2, 0.6, origin, (38, 9), 0) == ("similar", 0, 1)
+    assert prims[0].target_points == [0.7, 0.6]
+    assert record_movement(prims, q, 1, 0.5, origin, (40, 0), 0)[0] == "new_primitive"
+    far = np.array([0.8, 0.6, 0.0])  # m = 0.8 < 0.85 with the first
+    assert record_movement(prims, far, 2, 0.4, origin, (30, 20), 0)[:2] == ("new_primitive", 2)
+    assert record_movement(prims, q, 2, 0.3, origin, (40, 0), 0) == ("similar", 0, 2)
+    assert len(prims) == 3 and prims[0].target_points == [0.7, 0.6, 0.3]
+
+
+def test_face_choice_takes_the_most_novel_reachable_face_that_is_not_boring():
+    rng = np.random.default_rng(0)
+    f = [0.9, 0.6, 0.05, 1.0]
+    assert choose_face(f, [True, True, True, False], 0.1, rng) == 0
+    assert choose_face(f, [False, True, True, False], 0.1, rng) == 1
+    assert choose_face(f, [False, False, True, False], 0.1, rng) is None
+    picks = {choose_face([0.5] * 4, [True] * 4, 0.1, rng) for _ in range(50)}
+    assert picks == {0, 1, 2, 3}
+
+
+def test_resting_pose_puts_the_chosen_face_on_the_mat():
+    poly = np.asarray(SHAPES["pentagon"].polygon_mm)
+    for face in range(5):
+        pose = resting_pose(poly, face, 3.0)
+        th = np.radians(pose["theta_deg"])
+        rot = poly @ np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
+        assert outward_normals(rot)[face] == pytest.approx([0, -1], abs=1e-9)
+        assert (rot[:, 1] + pose["z_mm"]).min() == pytest.approx(0.5)
+
+
+# -- the sequencer (section 5) ---------------------------------------------------------------
+def _prim(face, shift, rot, points=(0.5,)) -> PushPrimitiveData:
+    return PushPrimitiveData(shape_key="s", face=face, displacement=(1, 0, 0),
+                             target_points=list(points), origin=ObjectPose(),
+                             shift_mm=shift, rotation_deg=rot)
+
+
+def test_sequencer_cuts_a_slide_short_and_tips_when_the_orientation_is_wrong():
+    prims = [_prim(2, (60, 0), 0, (0.7, 0.8)), _prim(0, (-55, 0), 0), _prim(2, (35, -6), -90)]
+    step = plan_push(prims, 20.0, 0.0, 180.0)
+    assert (step.primitive, step.stop_after_mm, step.ratio) == (0, 20.0, 0.75)
+    assert plan_push(prims, -12.0, 0.0, 180.0).primitive == 1
+    step = plan_push(prims, 40.0, 90.0, 180.0)
+    assert step.primitive == 2 and step.stop_after_mm is None
+    assert plan_push(prims, 0.2, 0.0, 180.0) is None
+    assert plan_push(prims, 20.0, 0.0, 180.0, skip=frozenset({0})) is None
+    assert wrap(170, 180) == pytest.approx(-10)
+
+
+# -- the explore learner, the store lookups --------------------------------------------------
+WORLD = PushWorld(image_width=320, image_height=240, vision_period_s=0.05)
+
+
+@pytest.fixture(scope="module")
+def som_primitive() -> Primitive:
+    spec = SomCalibrateJob(world=WORLD, samples=600, batch=300, rows=14, cols=14, epochs=30,
+                           test_points=0)
+    (prim,) = run_local(SomCalibrateLearner(spec), SomBabbleExecutor().run).take_primitives()
+    return Primitive(id="j0.som", provenance=Provenance(job_id="j0", job_kind="som_calibrate",
+                                                        created_at=0.0), data=prim.data)
+
+
+SMALL_EXPLORE = dict(world=WORLD, max_trials=40, seed=3)
+"""The small spec that runs one novelty_explore job in a local loop in ~10-20 s (2 cores)."""
+
+
+@pytest.fixture(scope="module")
+def explored(som_primitive):
+    spec = NoveltyExploreJob(som_id="j0.som", **SMALL_EXPLORE)
+    learner = NoveltyExploreLearner.create(spec, {"j0.som": som_primitive})
+    push = NoveltyPushExecutor()
+    return spec, run_local(learner, push.run)
+
+
+def test_explore_runs_until_bored_and_emits_shape_and_primitives(explored):
+    spec, learner = explored
+    (obj,) = learner.result()["objects"]
+    assert obj["reason"] == "bored" and 0 < obj["pushes"] < spec.max_trials
+    log = learner.s["log"]
+    assert log[-1]["object_novelty"] < spec.object_boredom
+    assert all(r["object_novelty"] >= spec.object_boredom for r in log[:-1])
+    assert {r["evaluation"] for r in log} >= {"new_primitive", "similar"}
+    for r in log:  # every logged change is Figure 3's
+        expected = update_face_novelty(r["novelty_before"], r["evaluation"],
+                                       _similar_count(log, r), spec.a, spec.b)
+        assert r["novelty_after"] == pytest.approx(expected)
+    prims = learner.take_primitives()
+    kinds = [p.data.kind for p in prims]
+    assert kinds.count("shape") == 1 and kinds.count("push_primitive") >= 2
+    state = json.loads(json.dumps(learner.state()))
+    assert NoveltyExploreLearner.from_state(spec, state).done
+
+
+def _similar_count(log, r) -> int:
+    if r["evaluation"] != "similar":
+        return 0
+    earlier = [x for x in log if x["push"] <= r["push"] and x["primitive"] == r["primitive"]
+               and x["shape"] == r["shape"] and x["evaluation"] in ("similar", "new_primitive")]
+    return len(earlier) - 1
+
+
+def test_store_lookups_find_the_shape_and_its_primitives(explored, tmp_path):
+    _, learner = explored
+    db = PrimitiveDB(tmp_path / "store.db")
+    prov = Provenance(job_id="j1", job_kind="novelty_explore", created_at=0.0)
+    new: list[NewPrimitive] = learner.take_primitives() or _emit_again(learner)
+    for p in new:
+        db.put(Primitive(id=f"j1.{p.key}", provenance=prov, data=p.data))
+    shape = next(p for p in new if isinstance(p.data, ShapeData))
+    verts = shape.data.vertices_px
+    hit = LOOKUPS["shape_match"](ShapeMatchQuery(vertices_px=verts), db)
+    assert hit.shape_id == f"j1.{shape.key}" and hit.distance == pytest.approx(0, abs=1e-9)
+    tri = [(0, 0), (40, 0), (20, 30)]
+    assert LOOKUPS["shape_match"](ShapeMatchQuery(vertices_px=tri), db).shape_id is None
+    by_hu = LOOKUPS["shape_match"](ShapeMatchQuery(hu=shape.data.hu), db)
+    assert by_hu.shape_id == f"j1.{shape.key}"
+    ans = LOOKUPS["push_primitives"](PushPrimitivesQuery(shape_id=f"j1.{shape.key}"), db)
+    assert len(ans.primitives) == len(shape.data.primitive_keys) >= 2
+    with pytest.raises(LookupFailed):
+        LOOKUPS["push_primitives"](PushPrimitivesQuery(shape_id="j1.nothing"), db)
+    db.close()
+
+
+def _emit_again(learner) -> list[NewPrimitive]:
+    learner.s["emitted"] = False
+    return learner.take_primitives()

@@ -1,0 +1,53 @@
+"""A worker turns whatever a trial does into an outcome: results, failures with reasons."""
+
+from __future__ import annotations
+
+import time
+
+from schemas.es import EsTrialRequest, EsTrialResult
+from schemas.trials import Lease
+from workers.executors.es import EsTrialExecutor
+from workers.runtime import run_trial
+
+
+def lease(request: EsTrialRequest) -> Lease:
+    return Lease(job_id="j-1", trial_id="t-1", attempt=2, deadline=time.time() + 30,
+                 request=request)
+
+
+class RaisingExecutor:
+    """A stand-in executor whose trial raises, to test the worker's error path."""
+
+    kind = "es_trial"
+
+    def run(self, request: EsTrialRequest) -> EsTrialResult:
+        raise ZeroDivisionError("boom")
+
+
+class NanExecutor:
+    """A stand-in executor that returns NaN, to test the worker's finiteness check."""
+
+    kind = "es_trial"
+
+    def run(self, request: EsTrialRequest) -> EsTrialResult:
+        return EsTrialResult(perception=[float("nan")] * 10, true_perception=[0.0] * 10,
+                             hand_config=[0.0] * 16, grasp_forces=[1.0] * 4)
+
+
+def test_a_real_trial_becomes_a_result_with_its_attempt():
+    out = run_trial({"es_trial": EsTrialExecutor()}, lease(EsTrialRequest(seed=3)), "w-1")
+    assert out.error is None and out.result is not None
+    assert (out.job_id, out.trial_id, out.worker_id, out.attempt) == ("j-1", "t-1", "w-1", 2)
+    assert out.result.wall_s > 0 and len(out.result.perception) == 10
+
+
+def test_step_budget_exceptions_and_nan_become_failed_trials():
+    budget = run_trial({"es_trial": EsTrialExecutor()},
+                       lease(EsTrialRequest(step_budget=3)), "w-1")
+    assert budget.result is None and "StepBudgetExceeded" in budget.error
+    raised = run_trial({"es_trial": RaisingExecutor()}, lease(EsTrialRequest()), "w-1")
+    assert raised.result is None and "ZeroDivisionError: boom" in raised.error
+    nan = run_trial({"es_trial": NanExecutor()}, lease(EsTrialRequest()), "w-1")
+    assert nan.result is None and "non-finite" in nan.error and "perception.0" in nan.error
+    missing = run_trial({}, lease(EsTrialRequest()), "w-1")
+    assert missing.result is None and "does not run 'es_trial'" in missing.error
