@@ -6,6 +6,7 @@ ENV MUJOCO_GL=egl PYTHONUNBUFFERED=1
 WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY schemas schemas
+COPY bus bus
 COPY workers workers
 COPY orchestrator orchestrator
 COPY services services

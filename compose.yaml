@@ -38,5 +38,65 @@ services:
     deploy:
       replicas: 4
 
+  # The secure profile (docs/secure.md): TLS on the router, a password per role, ACL rules.
+  #   docker compose --profile secure up secure-init router-secure orchestrator-secure \
+  #     store-secure recorder-secure worker-secure
+  # secure-init writes the CA, certificates and role configs into the dexlab-secure volume
+  # once (`dexlab secure init`); clients outside use client.json5 and ca.pem from it.
+  secure-init:
+    <<: *dexlab
+    profiles: [secure]
+    restart: "no"
+    depends_on: []
+    entrypoint: ["sh", "-c", "test -f /secure/router.json5 || dexlab secure init /secure --host router-secure --host localhost --host 127.0.0.1"]
+    volumes:
+      - dexlab-secure:/secure
+
+  router-secure:
+    image: eclipse/zenoh:1.10.2
+    profiles: [secure]
+    restart: unless-stopped
+    depends_on: [secure-init]
+    command: ["-c", "/secure/router.json5", "--listen", "tls/0.0.0.0:7447"]
+    volumes:
+      - dexlab-secure:/secure:ro
+    ports:
+      - "7448:7447"
+
+  orchestrator-secure:
+    <<: *dexlab
+    profiles: [secure]
+    depends_on: [router-secure]
+    command: ["orchestrator", "--connect", "tls/router-secure:7447", "--data", "/data",
+              "--config", "/secure/orchestrator.json5"]
+    volumes: [dexlab-secure-data:/data, dexlab-secure:/secure:ro]
+
+  store-secure:
+    <<: *dexlab
+    profiles: [secure]
+    depends_on: [router-secure]
+    command: ["store", "--connect", "tls/router-secure:7447", "--data", "/data",
+              "--config", "/secure/store.json5"]
+    volumes: [dexlab-secure-data:/data, dexlab-secure:/secure:ro]
+
+  recorder-secure:
+    <<: *dexlab
+    profiles: [secure]
+    depends_on: [router-secure]
+    command: ["recorder", "--connect", "tls/router-secure:7447", "--data", "/data",
+              "--config", "/secure/recorder.json5"]
+    volumes: [dexlab-secure-data:/data, dexlab-secure:/secure:ro]
+
+  worker-secure:
+    <<: *dexlab
+    profiles: [secure]
+    depends_on: [router-secure]
+    command: ["worker", "--connect", "tls/router-secure:7447", "--config", "/secure/worker.json5"]
+    volumes: [dexlab-secure:/secure:ro]
+    deploy:
+      replicas: 4
+
 volumes:
   dexlab-data:
+  dexlab-secure:
+  dexlab-secure-data:

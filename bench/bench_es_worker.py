@@ -2,8 +2,9 @@
 
 Prints trials per second (random commands of up to 0.1 rad from the cached grasp), the mean
 steps per trial, raw mj_step steps per second from the post-grasp state, and the ratio of the
-executor's effective step rate to the raw one (1.0: no overhead beyond mj_step). Medians over
-repeats. Usage: .venv/bin/python bench/bench_es_worker.py [--trials 200] [--repeats 5]
+executor's effective step rate to the raw one (1.0: no overhead beyond mj_step), each repeat's
+raw rate measured just before and after its trials. Medians over repeats.
+Usage: .venv/bin/python bench/bench_es_worker.py [--trials 200] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -51,18 +52,21 @@ def main() -> None:
     t0 = time.perf_counter()
     ex.run(EsTrialRequest(scene=scene))
     print(f"first trial (compile + grasp + trial): {1000 * (time.perf_counter() - t0):.1f} ms")
-    rates, steps, raws = [], [], []
+    rates, steps, raws, ratios = [], [], [], []
     for k in range(args.repeats):
+        before = raw_rate(scene, 3000)
         r, s = trial_rate(ex, scene, args.trials, k)
+        raw = 0.5 * (before + raw_rate(scene, 3000))  # bracket the trials: the CPU is shared
         rates.append(r)
         steps.append(s)
-        raws.append(raw_rate(scene, 5000))
-        print(f"repeat {k}: {r:.1f} trials/s, {s:.0f} steps/trial, raw {raws[-1]:.0f} steps/s")
-    rate, step, raw = np.median(rates), np.median(steps), np.median(raws)
+        raws.append(raw)
+        ratios.append(r * s / raw)
+        print(f"repeat {k}: {r:.1f} trials/s, {s:.0f} steps/trial, raw {raw:.0f} steps/s, "
+              f"ratio {ratios[-1]:.2f}")
+    rate, step = np.median(rates), np.median(steps)
     print(f"executor: {rate:.1f} trials/s ({1000 / rate:.2f} ms/trial, {step:.0f} steps/trial)")
-    print(f"raw mj_step: {raw:.0f} steps/s")
-    print(f"effective step rate / raw: {rate * step / raw:.2f}")
-
+    print(f"raw mj_step: {np.median(raws):.0f} steps/s")
+    print(f"effective step rate / raw (median of repeats): {np.median(ratios):.2f}")
 
 if __name__ == "__main__":
     main()

@@ -20,16 +20,23 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+import numpy as np
+from tqdm import tqdm
 
-from client import Client, DexlabError  # noqa: E402
-from client.bus import request  # noqa: E402
-from schemas.es import (EsGoal, EsLookupQuery, EsPrimitiveData, EsPrimitiveJob,  # noqa: E402
-                        EsTableJob, ObjectSpec, OptimizerSpec)
-from schemas.jobs import JobState  # noqa: E402
-from schemas.store import Primitive, Provenance, PutReply  # noqa: E402
-from services.stack import Stack  # noqa: E402
+from bus import request
+from client import Client, DexlabError
+from schemas.es import (
+    EsGoal,
+    EsLookupQuery,
+    EsPrimitiveData,
+    EsPrimitiveJob,
+    EsTableJob,
+    ObjectSpec,
+    OptimizerSpec,
+)
+from schemas.jobs import JobState
+from schemas.store import Primitive, Provenance, PutReply
+from services.stack import Stack
 
 MEASURED = ("router", "store", "orchestrator")
 LOOKUP = EsLookupQuery(table="load", hand_config=[0.15] * 16, goal=[7.0, 0, 0, 0, 0, 0])
@@ -166,24 +173,25 @@ def submit_many(dx: Client, specs: list, threads: int = 8) -> QueueResult:
 
 def drain(dx: Client, job_ids: list[str], timeout: float, progress: bool = False
           ) -> dict[str, int]:
-    """Wait until every job is final; returns the count per final state."""
+    """Wait until every job is final (one `jobs/list` a poll); returns the count per state."""
     deadline = time.monotonic() + timeout
-    left = set(job_ids)
-    states: dict[str, int] = {}
+    wanted = set(job_ids)
     bar = tqdm(total=len(job_ids), desc="draining", unit="job") if progress else None
-    while left and time.monotonic() < deadline:
-        for job_id in list(left):
-            state = dx.job(job_id).status().state
-            if state.final:
-                left.discard(job_id)
-                states[str(state)] = states.get(str(state), 0) + 1
-                if bar is not None:
-                    bar.update()
-        time.sleep(0.2)
+    while True:
+        listed = [s for s in dx.jobs(limit=10_000) if s.job_id in wanted]
+        final = [s for s in listed if s.state.final]
+        if bar is not None:
+            bar.update(len(final) - bar.n)
+        if len(final) == len(wanted) or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
     if bar is not None:
         bar.close()
-    if left:
-        states["unfinished"] = len(left)
+    states: dict[str, int] = {}
+    for s in final:
+        states[str(s.state)] = states.get(str(s.state), 0) + 1
+    if len(final) < len(wanted):
+        states["unfinished"] = len(wanted) - len(final)
     return states
 
 

@@ -16,8 +16,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from bus import request
 from client import Client
-from client.bus import request
 from schemas.es import (
     EsGoal,
     EsLookupQuery,

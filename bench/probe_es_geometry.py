@@ -16,7 +16,7 @@ import json
 import cma
 import numpy as np
 
-from schemas.es import DEFAULT_WEIGHTS, EsScene, EsTrialRequest, HandSpec, NoiseSpec
+from schemas.es import DEFAULT_WEIGHTS, EsScene, EsTrialRequest, HandSpec, NoiseSpec, ObjectSpec
 from workers.executors.es import EsTrialExecutor
 
 TABLE2 = [(25, 0, 0, 0, 0, 0), (-25, 0, 0, 0, 0, 0), (0, 25, 0, 0, 0, 0), (0, -25, 0, 0, 0, 0),
@@ -49,6 +49,7 @@ def main() -> None:
     """One line per hand and goal."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--hand", action="append", default=None, help="HandSpec fields as JSON")
+    ap.add_argument("--object", default="{}", help="ObjectSpec fields as JSON")
     ap.add_argument("--iters", type=int, default=60)
     ap.add_argument("--sigma0", type=float, default=0.1)
     ap.add_argument("--goals", choices=("x", "all"), default="all", help="x goals or all six")
@@ -56,7 +57,8 @@ def main() -> None:
     ex = EsTrialExecutor()
     print("hand | goal  f  pos_err_mm  orient_err_deg  dropped")
     for text in args.hand or ["{}"]:
-        scene = EsScene(hand=HandSpec(**json.loads(text)))
+        scene = EsScene(hand=HandSpec(**json.loads(text)),
+                        object=ObjectSpec(**json.loads(args.object)))
         for goal in TABLE2[: 2 if args.goals == "x" else 6]:
             f, pe, oe, drop = best_errors(ex, scene, np.array(goal, dtype=float), args.iters,
                                           args.sigma0)

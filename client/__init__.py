@@ -1,6 +1,6 @@
 """Dexlab's client library: `Client`, `JobHandle`, and `DexlabError` (a server's `Error`)."""
 
-from client.bus import BusTimeout, DexlabError
+from bus import BusTimeout, DexlabError
 from client.client import Client, JobHandle, StoreClient
 
 __all__ = ["BusTimeout", "Client", "DexlabError", "JobHandle", "StoreClient"]

@@ -19,7 +19,7 @@ import zenoh
 from pydantic import BaseModel
 from tqdm import tqdm
 
-from client.bus import BusTimeout, DexlabError, open_session, request
+from bus import BusTimeout, DexlabError, open_session, request
 from schemas.codec import WireError, decode, encode
 from schemas.errors import Error, ErrorCode
 from schemas.jobs import (

@@ -47,7 +47,7 @@ def _print(obj: Any) -> None:
 
 
 def cmd_up(args: argparse.Namespace) -> None:
-    from client.bus import wait_for_signal
+    from bus import wait_for_signal
     from services.stack import Stack
 
     n = args.workers or os.cpu_count() or 1
@@ -163,7 +163,7 @@ def cmd_schemas(args: argparse.Namespace) -> None:
 def cmd_secure(args: argparse.Namespace) -> None:
     from services.security import init_profile
 
-    profile = init_profile(args.dir, args.host or None, args.prefix)
+    profile = init_profile(args.dir, args.host or None, args.prefix, args.config_dir)
     for service, path in profile.configs().items():
         print(f"{service:13s} {path}")
     print(f"CA certificate: {profile.ca}  (copy each role's config and the CA to its machine)")
@@ -265,6 +265,8 @@ def parser() -> argparse.ArgumentParser:
                    help="a name or address the router is reached by (repeatable; default "
                         "localhost, 127.0.0.1, router)")
     p.add_argument("--prefix", default=DEFAULT_PREFIX)
+    p.add_argument("--config-dir", type=Path, default=None,
+                   help="where the files will be read from on the target machines (default DIR)")
     p.set_defaults(fn=cmd_secure)
     p = sub.add_parser("demo", help="learn a small ES table on the embedded stack, end to end")
     p.add_argument("--workers", type=int, default=None)
@@ -283,7 +285,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    from client.bus import DexlabError
+    from bus import DexlabError
 
     try:
         args.fn(args)

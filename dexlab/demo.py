@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from client import Client
+from orchestrator.learners.es import pose_errors
 from schemas.es import (
     EsGoal,
     EsLookupQuery,
@@ -34,18 +35,12 @@ from schemas.es import (
 from services.stack import Stack
 from workers.executors.es import EsTrialExecutor
 
-PROTOTYPES = [ObjectSpec(shape="box", size_mm=(60, 40, 40), mass_g=75, name="box-60"),
-              ObjectSpec(shape="box", size_mm=(70, 40, 40), mass_g=90, name="box-70")]
-NEW_OBJECT = ObjectSpec(shape="box", size_mm=(65, 40, 40), mass_g=80, name="box-65 (new)")
+PROTOTYPES = [ObjectSpec(shape="box", size_mm=(60, 40, 40), mass_g=75, name="box-40"),
+              ObjectSpec(shape="box", size_mm=(60, 50, 40), mass_g=90, name="box-50")]
+"""Prototypes differ in width along y, the thumb-fingers axis, so their grasps differ."""
+NEW_OBJECT = ObjectSpec(shape="box", size_mm=(60, 45, 40), mass_g=80, name="box-45 (new)")
 GOALS = [EsGoal(pose=(20, 0, 0, 0, 0, 0), name="+x"), EsGoal(pose=(-20, 0, 0, 0, 0, 0), name="-x"),
          EsGoal(pose=(0, 20, 0, 0, 0, 0), name="+y"), EsGoal(pose=(0, -20, 0, 0, 0, 0), name="-y")]
-
-
-def pose_errors(goal: np.ndarray | list[float], perception: np.ndarray | list[float]
-                ) -> tuple[float, float]:
-    """Position (mm) and orientation (deg) error norms, as the paper's Table 2 reports them."""
-    d = np.asarray(perception[:6], dtype=float) - np.asarray(goal[:6], dtype=float)
-    return float(np.linalg.norm(d[:3])), float(np.linalg.norm(d[3:6]))
 
 
 def _learning_curves(entries: list[dict], path: Path) -> None:

@@ -18,7 +18,7 @@ from typing import Any
 
 import zenoh
 
-from client.bus import DexlabError, payload_of, request, serve
+from bus import DexlabError, payload_of, request, serve
 from orchestrator.jobdb import JobDB, JobRow
 from orchestrator.learners import LEARNERS, Learner
 from orchestrator.scheduler import Scheduler
@@ -451,7 +451,7 @@ class Orchestrator:
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:
     """Run the orchestrator until SIGINT/SIGTERM."""
-    from client.bus import open_session, wait_for_signal
+    from bus import open_session, wait_for_signal
 
     session = open_session(connect, config_file=config_file)
     orch = Orchestrator(session, OrchestratorConfig(data_dir=data_dir, keys=Keys(prefix))).start()

@@ -69,8 +69,9 @@ class OperatorMotion(Wire):
     """An operator's object motion relative to the grasp's start, in the hand frame.
 
     Scripted: a minimum-jerk translation and roll-pitch-yaw rotation over `move_s`, held until
-    `duration_s`. Given: `times_s` with `poses` (T x 9; the first is the identity pose) from a
-    user's CSV, NumPy or MCAP file (orchestrator.dmp.trajectory_io reads them).
+    `duration_s`. Given: `times_s` with `poses` (T x 9) from a user's CSV, NumPy or MCAP file
+    (orchestrator.dmp.trajectory_io reads them); the grasp's start frame moves as the poses
+    move from their first one.
     """
 
     translation_mm: Vec3 = (-23.7, 0.0, 0.0)
@@ -193,7 +194,10 @@ class DmpReproduceJob(JobSpecBase):
     kind: Literal["dmp_reproduce"] = "dmp_reproduce"
     dmp_id: str = Field(min_length=1, max_length=200)
     grasp: DmpGrasp = DmpGrasp()
-    settings: VsfSettings = VsfSettings(adaptive_gain=0.05)
+    settings: VsfSettings = Field(
+        default_factory=lambda: VsfSettings(stiffness=8000.0, adaptive_gain=25.0),
+        description="The paper's chosen setting (K 20, K_k 0.001) by dexlab.reproduce.solak's "
+        "scales.")
     start_offset_mm: Vec3 = Field((0.0, 0.0, 0.0), description="New start, relative to the "
                                   "demonstration's start (the object is placed there).")
     goal_offset_mm: Vec3 | None = Field(None, description="New goal position relative to the "

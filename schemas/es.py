@@ -41,7 +41,8 @@ class VfMapRow(Wire):
 
 
 class NoiseSpec(Wire):
-    """Sensor noise of a trial (section 3: a magnetic tracker and Interlink FSRs)."""
+    """Sensor noise of a trial (section 3: a magnetic tracker and Interlink FSRs); the defaults'
+    reasons are in workers/sensing/es_noise.py."""
 
     pose_mm: Finite = Field(0.5, ge=0, le=50)
     pose_deg: Finite = Field(0.5, ge=0, le=45)
@@ -51,7 +52,11 @@ class NoiseSpec(Wire):
 
 
 class HandSpec(Wire):
-    """A hand to build; the virtual-finger mapping is data, so another hand is another table."""
+    """A hand to build; the virtual-finger mapping is data, so another hand is another table.
+
+    The geometry defaults are where a probe reached every Table 2 goal with < 0.1 deg of tilt
+    (the figures are in the docstring of workers/scenes/utah_hand.py).
+    """
 
     name: str = "utah_mit"
     vf_map: list[VfMapRow] | None = Field(

@@ -138,6 +138,7 @@ class Observation(Wire):
 
     @property
     def found(self) -> bool:
+        """Whether vision found the object in the frame."""
         return bool(self.vertices_px)
 
 
@@ -310,8 +311,8 @@ class PushPrimitiveData(Wire):
                     "over 180 deg, normalised to unit length.")
     target_points: list[float]
     origin: ObjectPose
-    shift_mm: tuple[float, float] = Field(description="The mean centroid move seen (x, z).")
-    rotation_deg: float = Field(description="The mean rotation seen.")
+    shift_mm: tuple[float, float] = Field(description="The median centroid move seen (x, z).")
+    rotation_deg: float = Field(description="The median rotation seen.")
 
 
 class ShapeMatchQuery(Wire):

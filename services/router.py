@@ -6,7 +6,7 @@ from pathlib import Path
 
 import zenoh
 
-from client.bus import make_config, wait_for_signal
+from bus import make_config, wait_for_signal
 from schemas.keys import DEFAULT_ENDPOINT
 
 

@@ -110,7 +110,11 @@ def make_certificates(directory: Path, hosts: list[str], days: int = 825) -> Non
 
 def role_config(role: str, password: str, directory: Path, prefix: str = DEFAULT_PREFIX
                 ) -> dict[str, Any]:
-    """The zenoh config of one role; the router's also holds the dictionary, keys and ACL."""
+    """The zenoh config of one role; `directory` is where its files live on its machine.
+
+    Services wait for the router (`connect.timeout_ms: -1`) so start order does not matter;
+    the client role fails at once so a person learns the router is unreachable.
+    """
     tls: dict[str, Any] = {"root_ca_certificate": str(directory / "ca.pem")}
     conf: dict[str, Any] = {
         "mode": "router" if role == "router" else "client",
@@ -123,12 +127,18 @@ def role_config(role: str, password: str, directory: Path, prefix: str = DEFAULT
         tls["listen_private_key"] = str(directory / "router.key")
         tls["listen_certificate"] = str(directory / "router.pem")
         conf["access_control"] = access_control(prefix)
+    elif role != "client":
+        conf["connect"] = {"timeout_ms": -1}
     return conf
 
 
 def init_profile(directory: Path, hosts: list[str] | None = None,
-                 prefix: str = DEFAULT_PREFIX) -> SecureProfile:
-    """Write certificates, the router's password dictionary and every role's config."""
+                 prefix: str = DEFAULT_PREFIX, config_dir: Path | None = None) -> SecureProfile:
+    """Write certificates, the router's password dictionary and every role's config.
+
+    `config_dir` is where the files will be read from (a container mount, the path on the
+    machines they are copied to); by default, where they are written.
+    """
     directory = directory.resolve()
     directory.mkdir(parents=True, exist_ok=True)
     make_certificates(directory, hosts or ["localhost", "127.0.0.1", "router"])
@@ -139,6 +149,7 @@ def init_profile(directory: Path, hosts: list[str] | None = None,
     profile = SecureProfile(directory)
     for role, password in passwords.items():
         path = profile.config(role)
-        path.write_text(json.dumps(role_config(role, password, directory, prefix), indent=2))
+        conf = role_config(role, password, config_dir or directory, prefix)
+        path.write_text(json.dumps(conf, indent=2))
         os.chmod(path, 0o600)
     return profile

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import zenoh
 
-from client.bus import BusTimeout, DexlabError, open_session, request
+from bus import BusTimeout, DexlabError, open_session, request
 from schemas.jobs import JobsList, JobsQuery
 from schemas.keys import DEFAULT_ENDPOINT, Keys
 from schemas.store import ListQuery, PrimitiveList
@@ -73,6 +73,7 @@ class Stack:
             self.router = open_router([self.endpoint], self.config_for("router"))
         else:
             self._spawn("router", "router", "--listen", self.endpoint)
+            self._client_session(time.monotonic() + 30).close()  # listening before services start
 
     def start_orchestrator(self) -> subprocess.Popen:
         return self._spawn("orchestrator", "orchestrator", *self._common(),

@@ -14,8 +14,8 @@ from collections.abc import Callable
 
 import pytest
 
+from bus import request
 from client import Client, DexlabError
-from client.bus import request
 from schemas.codec import decode
 from schemas.es import EsLookupQuery, EsTableJob
 from schemas.jobs import JobState, JobStatus

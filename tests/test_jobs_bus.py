@@ -25,8 +25,8 @@ def small_primitive(generations: int = 4, **kw) -> EsPrimitiveJob:
 
 
 def small_table(generations: int = 6) -> EsTableJob:
-    return EsTableJob(objects=[ObjectSpec(name="box"), ObjectSpec(size_mm=(56, 40, 40),
-                                                                  name="box56")],
+    return EsTableJob(objects=[ObjectSpec(name="box"), ObjectSpec(size_mm=(60, 46, 40),
+                                                                  name="box46")],
                       goals=[EsGoal(pose=(10, 0, 0, 0, 0, 0)), EsGoal(pose=(0, 10, 0, 0, 0, 0))],
                       optimizer=OptimizerSpec(max_generations=generations), table="t")
 

@@ -12,8 +12,8 @@ import time
 import pytest
 
 from bench.bench_load import drain, run_load, submit_many
+from bus import open_session
 from client import Client, DexlabError
-from client.bus import open_session
 from orchestrator.service import Orchestrator, OrchestratorConfig
 from schemas.errors import ErrorCode
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec

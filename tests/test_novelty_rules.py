@@ -113,19 +113,21 @@ def test_resting_pose_puts_the_chosen_face_on_the_mat():
 
 
 # -- the sequencer (section 5) ---------------------------------------------------------------
-def _prim(face, shift, rot, points=(0.5,)) -> PushPrimitiveData:
+def _prim(face, shift, rot, points=(0.5,), z=19.0) -> PushPrimitiveData:
     return PushPrimitiveData(shape_key="s", face=face, displacement=(1, 0, 0),
-                             target_points=list(points), origin=ObjectPose(),
+                             target_points=list(points), origin=ObjectPose(z_mm=z),
                              shift_mm=shift, rotation_deg=rot)
 
 
 def test_sequencer_cuts_a_slide_short_and_tips_when_the_orientation_is_wrong():
-    prims = [_prim(2, (60, 0), 0, (0.7, 0.8)), _prim(0, (-55, 0), 0), _prim(2, (35, -6), -90)]
+    prims = [_prim(2, (60, 0), 0, (0.7, 0.8), z=13.0), _prim(0, (-55, 0), 0),
+             _prim(2, (35, -6), -90)]
     step = plan_push(prims, 20.0, 0.0, 180.0)
     assert (step.primitive, step.stop_after_mm, step.ratio) == (0, 20.0, 0.75)
     assert plan_push(prims, -12.0, 0.0, 180.0).primitive == 1
     step = plan_push(prims, 40.0, 90.0, 180.0)
-    assert step.primitive == 2 and step.stop_after_mm is None
+    assert step.primitive == 2 and step.stop_after_mm == pytest.approx(52.5)
+    assert plan_push(prims, 40.0, 90.0, 180.0, height_mm=13.0).primitive == 0
     assert plan_push(prims, 0.2, 0.0, 180.0) is None
     assert plan_push(prims, 20.0, 0.0, 180.0, skip=frozenset({0})) is None
     assert wrap(170, 180) == pytest.approx(-10)
@@ -208,3 +210,36 @@ def test_store_lookups_find_the_shape_and_its_primitives(explored, tmp_path):
 def _emit_again(learner) -> list[NewPrimitive]:
     learner.s["emitted"] = False
     return learner.take_primitives()
+
+
+def test_learner_applies_figure3_and_replaces_an_object_pushed_out(som_primitive):
+    spec = NoveltyExploreJob(som_id="j0.som", **SMALL_EXPLORE)
+    learner = NoveltyExploreLearner.create(spec, {"j0.som": som_primitive})
+    push = NoveltyPushExecutor()
+    (look,) = learner.ask()
+    seen = push.run(look.request)
+    learner.tell(look.key, seen)
+    nov = learner.s["shapes"][0]["face_novelty"]
+
+    def told(outcome: str, moved: bool, after) -> tuple[float, float]:
+        (ask,) = learner.ask()
+        face = ask.request.face
+        before = nov[face]
+        result = seen.model_copy(update={"outcome": outcome, "moved": moved, "after": after})
+        learner.tell(ask.key, result)
+        return before, nov[face]
+
+    before, after = told("no_movement", False, seen.before)
+    assert after == pytest.approx(max(0.0, before - 0.2))
+    before, after = told("unreachable", False, seen.before)
+    assert after == pytest.approx(max(0.0, before - 0.1))
+    moved_after = seen.before.model_copy(update={
+        "pose": seen.before.pose.model_copy(update={"x_mm": seen.before.pose.x_mm + 30})})
+    before, after = told("stopped", True, moved_after)
+    assert after == pytest.approx(min(1.0, before + 0.5))  # a new primitive
+    assert learner.s["obs"] is not None  # still in the workspace: chained, no new look
+    gone = seen.before.model_copy(update={"vertices_px": [], "vertices_mm": [], "pose": None})
+    told("lost", True, gone)
+    (ask,) = learner.ask()
+    assert ask.request.face is None  # put back at a random pose and looked at again
+    assert ask.request.start != seen.true_end

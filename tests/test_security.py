@@ -9,14 +9,17 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import pytest
+import yaml
 import zenoh
 
+from bus import make_config, open_session, request
 from client import Client, DexlabError
-from client.bus import make_config, open_session, request
 from schemas.errors import ErrorCode
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
 from schemas.jobs import JobState
@@ -154,3 +157,35 @@ def test_a_worker_cannot_impersonate_the_store(secure_stack, profile):
                     dx.store.get("test.missing")
                 assert err.value.code == ErrorCode.NOT_FOUND  # only the real store answers
         fake.undeclare()
+
+
+def test_cli_writes_a_profile_for_other_machines(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "dexlab", "secure", "init", str(tmp_path),
+                          "--host", "10.77.9.1", "--host", "lab-router", "--config-dir",
+                          "/etc/dexlab"], capture_output=True, text=True, check=True).stdout
+    assert all(f"{role} " in out for role in ROLES)
+    chain = subprocess.run(["openssl", "verify", "-CAfile", "ca.pem", "router.pem"],
+                           cwd=tmp_path, capture_output=True, text=True)
+    assert chain.returncode == 0, chain.stderr
+    sans = subprocess.run(["openssl", "x509", "-in", "router.pem", "-noout", "-ext",
+                           "subjectAltName"], cwd=tmp_path, capture_output=True, text=True).stdout
+    assert "IP Address:10.77.9.1" in sans and "DNS:lab-router" in sans
+    worker = json.loads((tmp_path / "worker.json5").read_text())
+    assert worker["transport"]["link"]["tls"]["root_ca_certificate"] == "/etc/dexlab/ca.pem"
+    assert worker["connect"] == {"timeout_ms": -1}  # services wait for their router
+    assert "connect" not in json.loads((tmp_path / "client.json5").read_text())
+
+
+def test_compose_secure_profile_runs_every_role_on_its_config():
+    doc = yaml.safe_load((Path(__file__).resolve().parents[1] / "compose.yaml").read_text())
+    services = doc["services"]
+    assert "dexlab secure init /secure --host router-secure" in " ".join(
+        services["secure-init"]["entrypoint"])
+    router = services["router-secure"]
+    assert "/secure/router.json5" in router["command"] and router["profiles"] == ["secure"]
+    assert any(e.startswith("tls/") for e in router["command"])
+    for role in ("orchestrator", "store", "recorder", "worker"):
+        svc = services[f"{role}-secure"]
+        assert svc["profiles"] == ["secure"]
+        assert svc["command"][0] == role and "tls/router-secure:7447" in svc["command"]
+        assert f"/secure/{role}.json5" in svc["command"]

@@ -19,9 +19,11 @@ from workers.executors.dmp import DmpExecExecutor
 from workers.sensing.force_noise import ForceSensorNoise
 
 TOO_STIFF = 20000.0
-"""N/m: the 200 Hz spring loop goes unstable and loses the object (paper K 50 by our scale)."""
+"""N/m: the 200 Hz spring loop goes unstable and loses the object (paper K 50 by the
+reproduction's scale)."""
 FAST_GAIN = 333.0
-"""K_k in (N/m) per N per step (paper 0.005 by our scale): softens the springs in time."""
+"""K_k in (N/m) per N per step (about 0.013 in the paper's units by dexlab.reproduce.solak's
+scale): softens the springs before the loop's instability grows."""
 
 # index, middle, ring, thumb
 TIPS = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 2.0, 0.0], [2.0, 1.0, 0.0]])

@@ -6,8 +6,8 @@ import signal
 import threading
 import time
 
+from bus import request
 from client import Client
-from client.bus import request
 from schemas.es import EsPrimitiveData, ObjectSpec
 from schemas.store import Primitive, Provenance, PutReply
 

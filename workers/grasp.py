@@ -34,6 +34,8 @@ STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 class Grasp:
     """A compiled scene and its post-grasp state, the start of every trial."""
 
+    key: str
+    """The scene hash this grasp is cached under."""
     es: EsModel
     state: np.ndarray
     ctrl: np.ndarray
@@ -107,7 +109,7 @@ def grasp_postures(es: EsModel, data: mujoco.MjData,
     return start.ravel(), target.ravel()
 
 
-def _grasp(scene: EsScene) -> Grasp:
+def _grasp(scene: EsScene, key: str) -> Grasp:
     """Run the grasp procedure on a freshly compiled scene."""
     es = compile_scene(scene)
     m = es.model
@@ -136,7 +138,7 @@ def _grasp(scene: EsScene) -> Grasp:
         raise ValueError("the grasp went unstable (non-finite state)")
     state = np.empty(mujoco.mj_stateSize(m, STATE))
     mujoco.mj_getState(m, d, state, STATE)
-    return Grasp(es=es, state=state, ctrl=d.ctrl[es.actuators].copy(),
+    return Grasp(key=key, es=es, state=state, ctrl=d.ctrl[es.actuators].copy(),
                  hand_config=d.qpos[es.joint_qpos].copy(), object_pos=d.qpos[oq:oq + 3].copy(),
                  object_quat=d.qpos[oq + 3:oq + 7].copy(), forces=tip_forces(es, d),
                  steps=n_ramp + n_hold + n_sag)
@@ -151,7 +153,7 @@ def grasp(scene: EsScene) -> Grasp:
     if key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key]
-    g = _grasp(scene)
+    g = _grasp(scene, key)
     _CACHE[key] = g
     if len(_CACHE) > CACHE_SIZE:
         _CACHE.popitem(last=False)

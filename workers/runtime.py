@@ -20,7 +20,7 @@ from typing import Any
 
 import zenoh
 
-from client.bus import DexlabError, request
+from bus import DexlabError, request
 from schemas.codec import encode
 from schemas.keys import Keys
 from schemas.trials import Lease, LeaseReply, LeaseRequest, TrialOutcome
@@ -115,7 +115,7 @@ def main(connect: list[str], prefix: str, kinds: list[str] | None = None,
     """Run one worker until SIGINT/SIGTERM."""
     import signal
 
-    from client.bus import open_session
+    from bus import open_session
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -8,8 +8,12 @@ numbers, and Figure 2 (fingertip force magnitudes, adaptive against static).
 Units. The paper's stiffness and force values are not SI (its forces were sensor counts x 0.08;
 FACTS.md), so they are mapped with stated scales: stiffness K_sim = 400 N/m per paper unit
 (paper 20 -> 8000 N/m), force 0.08 N per paper unit (the fingers' setpoint 20 -> 1.6 N, the
-thumb's three times that, as the grasp's balance requires), and the stiffness gain K_k,sim = K_k,paper x 400 / 0.03 x 5 (their
-updates ran at each 1 kHz force reading, ours at the 200 Hz spring loop).
+thumb's three times that, as the grasp's balance requires), and the stiffness gain
+K_k,sim = K_k,paper x 400 / 0.08 x 5 (their updates ran at each 1 kHz force reading, ours at
+the 200 Hz spring loop).
+
+The x_p, x_R columns are the planned transform (DMP start to goal); "start drift" is how far
+the grasp's observed start frame settled from the planned start before the motion began.
 """
 
 from __future__ import annotations
@@ -137,14 +141,20 @@ def _fmt(v: float | None, digits: int = 3) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
 
 
-def _total_transform(result: dict[str, Any]) -> tuple[float, float]:
-    """x_p (cm, along x) and x_R (rad) from the first trial's observed start to its goal."""
-    trial = result["trials"][0]
-    start, goal = np.asarray(trial["start_frame"]), np.asarray(trial["goal"])
-    ax0 = np.column_stack([start[3:6], start[6:9], np.cross(start[3:6], start[6:9])])
-    ax1 = np.column_stack([goal[3:6], goal[6:9], np.cross(goal[3:6], goal[6:9])])
-    angle = np.arccos(np.clip((np.trace(ax0.T @ ax1) - 1) / 2, -1, 1))
-    return float((goal[0] - start[0]) * 100), float(angle)
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    """The rotation angle (rad) between two 9-number poses."""
+    ra = np.column_stack([a[3:6], a[6:9], np.cross(a[3:6], a[6:9])])
+    rb = np.column_stack([b[3:6], b[6:9], np.cross(b[3:6], b[6:9])])
+    return float(np.arccos(np.clip((np.trace(ra.T @ rb) - 1) / 2, -1, 1)))
+
+
+def _transform(result: dict[str, Any]) -> tuple[float, float, float]:
+    """The planned total transform x_p (cm, along x) and x_R (rad), and the mean distance (cm)
+    of the observed start frames from the planned start (the grasp settling)."""
+    start, goal = np.asarray(result["start"]), np.asarray(result["goal"])
+    drift = [np.linalg.norm(np.asarray(t["start_frame"][:3]) - start[:3]) * 100
+             for t in result["trials"] if t is not None]
+    return float((goal[0] - start[0]) * 100), _angle(start, goal), float(np.mean(drift))
 
 
 def _plot_forces(adaptive: dict[str, Any], static: dict[str, Any], path: Path) -> Path:
@@ -208,14 +218,14 @@ def run(out_dir: Path, *, quick: bool = False) -> Path:
                      f"{_fmt(r['e_p_cm'])} | {_fmt(r['e_r_rad'])} | {ps}/3 | {pi}/3 | "
                      f"{_fmt(pe)} | {_fmt(pr)} |")
     lines += ["", "## Table II: generalisation (adaptive, paper K_k 0.001)", "",
-              "| motion / change | x_p (cm) | x_R (rad) | stable | intact | e_p (cm) | e_R (rad) "
-              "| paper x_p | paper x_R | paper e_p | paper e_R |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| motion / change | x_p (cm) | x_R (rad) | start drift (cm) | stable | intact "
+              "| e_p (cm) | e_R (rad) | paper x_p | paper x_R | paper e_p | paper e_R |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for cond in table2:
         r = results[f"2:{cond.name}"]
-        xp, xr = _total_transform(r) if r["trials"][0] else (None, None)
+        xp, xr, drift = _transform(r)
         pxp, pxr, pe, pr = PAPER_TABLE2[cond.name]
-        lines.append(f"| {cond.name} | {_fmt(xp, 2)} | {_fmt(xr, 2)} | {r['stable']}/{reps2} | "
+        lines.append(f"| {cond.name} | {xp:.2f} | {xr:.2f} | {drift:.2f} | {r['stable']}/{reps2} | "
                      f"{r['intact']}/{reps2} | {_fmt(r['e_p_cm'], 2)} | {_fmt(r['e_r_rad'], 2)} "
                      f"| {pxp} | {pxr} | {pe} | {pr} |")
     fig = _plot_forces(results["1:adaptive 0.001"], results["1:static 40"],

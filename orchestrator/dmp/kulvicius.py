@@ -70,16 +70,33 @@ class KulviciusDmp:
 
     @property
     def n_basis(self) -> int:
+        """Kernels per dimension (eq. 8)."""
         return self.slopes.shape[1]
 
     @classmethod
     def fit(cls, times: np.ndarray, demo: np.ndarray, n_basis: int = 12,
             ridge: float = 1e-9) -> KulviciusDmp:
-        """Learn from one demonstration `demo` (T, D) at `times` (s) by LWR.
+        """Learn from one demonstration by locally weighted regression.
 
         The target of eq. (4) is F = tau^2 y'' - alpha_z (beta_z (y_g - y) - tau y'), and each
         kernel's line minimises sum_t psi_i(s_t) (F_t - x(s_t)(a_i s_t + b_i))^2, which fits
         the gated forcing term without dividing by a gating that vanishes at the end.
+
+        Parameters
+        ----------
+        times : array, shape (T,)
+            Sample times (s), increasing; tau is their span.
+        demo : array, shape (T, D) or (T,)
+            The demonstrated positions, one DMP per column.
+        n_basis : int
+            Kernels per dimension (eq. 8).
+        ridge : float
+            Regularisation of each kernel's 2x2 normal equations.
+
+        Returns
+        -------
+        KulviciusDmp
+            With y0 and goal the demonstration's first and last samples.
         """
         times = np.asarray(times, dtype=float)
         demo = np.atleast_2d(np.asarray(demo, dtype=float).T).T
@@ -116,10 +133,26 @@ class KulviciusDmp:
     def rollout(self, y0: np.ndarray | None = None, goal: np.ndarray | None = None,
                 tau: float | None = None, n_samples: int = 301,
                 substeps: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """Integrate eq. (4) from `y0` to `goal` over `tau` s; times (n,) and positions (n, D).
+        """Integrate eq. (4) from a start to a goal over a duration.
 
         The point attractor is linear and the forcing term depends on time only, so each step
-        is the exact zero-order-hold update of (y, y') under the step's mean input.
+        is the exact zero-order-hold update of (y, y') under the input at the step's middle.
+
+        Parameters
+        ----------
+        y0, goal : array, shape (D,), optional
+            New start and goal; None keeps the demonstration's.
+        tau : float, optional
+            New duration (s); None keeps the demonstration's.
+        n_samples : int
+            Output samples, evenly spaced over [0, tau].
+        substeps : int
+            Integration steps per output sample.
+
+        Returns
+        -------
+        times : array, shape (n_samples,)
+        positions : array, shape (n_samples, D)
         """
         y0 = self.y0 if y0 is None else np.asarray(y0, dtype=float)
         goal = self.goal if goal is None else np.asarray(goal, dtype=float)

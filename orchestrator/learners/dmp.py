@@ -215,7 +215,7 @@ class DmpReproduceLearner:
             "e_p_cm": float(np.mean([r["e_p_cm"] for r in kept])) if kept else None,
             "e_r_rad": float(np.mean([r["e_r_rad"] for r in kept])) if kept else None,
             "failed": sum(e is not None for e in self.errors), "trials": self.results,
-            "goal": self.plan["goal"],
+            "start": self.plan["trajectory"][0], "goal": self.plan["goal"],
         }
 
     def state(self) -> dict[str, Any]:

@@ -50,6 +50,14 @@ def quality(goal: np.ndarray, perception: np.ndarray, weights: np.ndarray) -> fl
     return -float(np.sum(weights * (goal - perception) ** 2))
 
 
+def pose_errors(goal: np.ndarray | list[float], perception: np.ndarray | list[float]
+                ) -> tuple[float, float]:
+    """Position (mm) and orientation (deg) error norms |p[:3]-g[:3]|, |p[3:6]-g[3:6]|, as the
+    paper's Table 2 reports them."""
+    d = np.asarray(perception[:6], dtype=float) - np.asarray(goal[:6], dtype=float)
+    return float(np.linalg.norm(d[:3])), float(np.linalg.norm(d[3:6]))
+
+
 def command_dim(hand: HandSpec, optimizer: OptimizerSpec) -> int:
     """Length of x: the given x0's, else 3 dofs per virtual finger of the hand's table (2 x 3)."""
     if optimizer.x0 is not None:
@@ -352,8 +360,8 @@ class EsTableLearner(_EsLearner):
                         message=f"generations {gens}/{budget}, {reached} reached the threshold")
 
     def result(self) -> dict[str, Any]:
-        """Per-entry commands, final perceptions and counts, plus totals."""
-        return {"entries": [e.summary(with_history=False) for e in self.entries],
+        """Per-entry commands, final perceptions, counts and per-generation f, plus totals."""
+        return {"entries": [e.summary(with_history=True) for e in self.entries],
                 "reached": sum(e.reached for e in self.entries),
                 "trials": sum(e.trials for e in self.entries)}
 

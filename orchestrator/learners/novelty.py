@@ -50,6 +50,10 @@ from schemas.trials import TrialResult
 
 MAX_FAILURES = 10
 """Failed trials in a row after which the current object is given up."""
+MAX_BABBLE_ROUNDS = 3
+"""Babbling is asked again (for the poses whose LED was out of view) at most this often."""
+RATIO_DRAWS = 8
+"""Random target ratios tried for one push before settling for an unreachable one."""
 
 
 def _stats(errors: list[float]) -> tuple[float | None, float | None]:
@@ -73,7 +77,8 @@ class SomCalibrateLearner:
         if state is None:
             state = {"rng": rng_state(np.random.default_rng(spec.seed)), "phase": "babble",
                      "asked": False, "pending": [], "samples": [], "maps": [], "tests": {},
-                     "errors": {}, "mm_per_px": None, "emitted": False, "failures": 0}
+                     "errors": {}, "mm_per_px": None, "emitted": False, "failures": 0,
+                     "rounds": 0}
         self.s = state
         self.rng = rng_from_state(state["rng"])
 
@@ -87,6 +92,7 @@ class SomCalibrateLearner:
             return []
         asks: list[Ask] = []
         if s["phase"] == "babble":
+            s["rounds"] += 1
             n = spec.samples - len(s["samples"])
             q1 = self.rng.uniform(*np.radians(spec.base_range_deg), n)
             flex = self.rng.uniform(-math.radians(spec.flex_deg), math.radians(spec.flex_deg), n)
@@ -129,7 +135,8 @@ class SomCalibrateLearner:
             return
         s["asked"] = False
         if s["phase"] == "babble":
-            if len(s["samples"]) < 2 * self.spec.rows * self.spec.cols // 4 and s["failures"] < 3:
+            if (len(s["samples"]) < self.spec.rows * self.spec.cols // 2
+                    and s["rounds"] < MAX_BABBLE_ROUNDS):
                 return
             self._train()
         elif s["phase"] == "test":
@@ -167,14 +174,17 @@ class SomCalibrateLearner:
 
     @property
     def done(self) -> bool:
+        """Maps trained and measured."""
         return self.s["phase"] == "done"
 
     def progress(self) -> Progress:
+        """Babbled samples seen so far, and the phase."""
         s = self.s
         return Progress(done=len(s["samples"]), total=self.spec.samples, unit="samples seen",
                         message=f"phase {s['phase']}")
 
     def _errors(self, mode: str) -> list[float]:
+        """Every test error (px) of the "som" or "nearest" tests."""
         s = self.s
         return [e for k, errs in s["errors"].items() if s["tests"][k]["mode"] == mode
                 for e in errs]
@@ -202,52 +212,60 @@ class SomCalibrateLearner:
         """Samples seen and positioning errors (px and mm)."""
         d = self.som_data() if self.s["maps"] else None
         return {"samples_seen": len(self.s["samples"]), "maps": len(self.s["maps"]),
+                "failed_trials": self.s["failures"],
                 **({} if d is None else d.model_dump(include={
                     "error_px_median", "error_px_p90", "error_mm_median",
                     "nearest_sample_px_median"}))}
 
     def state(self) -> dict[str, Any]:
+        """Samples, maps, tests and the RNG, as JSON."""
         self._keep_rng()
         return self.s
 
     @classmethod
     def required_primitives(cls, spec: JobSpec) -> list[str]:
+        """Calibration needs no stored primitive."""
         return []
 
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomCalibrateLearner:
+        """A fresh learner for a `som_calibrate` job."""
         if not isinstance(spec, SomCalibrateJob):
             raise ValueError(f"SomCalibrateLearner runs som_calibrate jobs, not {spec.kind}")
         return cls(spec)
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> SomCalibrateLearner:
+        """The learner a checkpoint described."""
         if not isinstance(spec, SomCalibrateJob):
             raise ValueError(f"SomCalibrateLearner runs som_calibrate jobs, not {spec.kind}")
         return cls(spec, state)
 
 
-def face_reachability(obs: Observation, som: SomData, approach_mm: float) -> list[bool]:
-    """Which faces the finger can start a push on (section 4: others are ignored for now).
+def approach_reachable(obs: Observation, som: SomData, approach_mm: float, face: int,
+                       ratios: np.ndarray) -> np.ndarray:
+    """Whether the map reaches the approach point off face `face` at each ratio.
 
-    A face is out of reach when it looks down (it lies on the mat) or when the approach point
-    off its middle is farther than `reach_px` from every node of the map for its push direction.
+    Faces that look down (lying on the mat) are never reachable.
     """
     px = np.asarray(obs.vertices_px)
     mm = np.asarray(obs.vertices_mm)
-    normals = outward_normals(mm)
+    n = outward_normals(mm)[face]
+    if n[1] < -0.7:
+        return np.zeros(len(ratios), dtype=bool)
     scale = float(np.mean(np.hypot(*(np.roll(px, -1, 0) - px).T)) /
                   max(np.mean(np.hypot(*(np.roll(mm, -1, 0) - mm).T)), 1e-9))
-    out = []
-    for j, n in enumerate(normals):
-        if n[1] < -0.7:
-            out.append(False)
-            continue
-        mid = (px[j] + px[(j + 1) % len(px)]) / 2.0
-        start = mid + np.array([n[0], -n[1]]) * approach_mm * scale
-        m = som.map_for(curl_for(n))
-        out.append(bool(nearest_px(m, start)[0] <= m.reach_px))
-    return out
+    a, b = px[face], px[(face + 1) % len(px)]
+    points = a + np.outer(ratios, b - a) + np.array([n[0], -n[1]]) * approach_mm * scale
+    m = som.map_for(curl_for(n))
+    return nearest_px(m, points) <= m.reach_px
+
+
+def face_reachability(obs: Observation, som: SomData, approach_mm: float) -> list[bool]:
+    """Which faces the finger can start a push on (section 4: others are ignored for now):
+    those with the approach point off their middle within the map's reach."""
+    return [bool(approach_reachable(obs, som, approach_mm, j, np.array([0.5]))[0])
+            for j in range(len(obs.vertices_px))]
 
 
 def curl_for(normal: np.ndarray) -> int:
@@ -301,6 +319,12 @@ class NoveltyExploreLearner:
             known_shapes=known, match_threshold=spec.match_threshold,
             seed=int(self.rng.integers(0, 2**32)))
 
+    def _ratio(self, obs: Observation, face: int) -> float:
+        """A random point along the face, drawn among those the finger can approach."""
+        ratios = self.rng.uniform(*self.spec.ratio_range, RATIO_DRAWS)
+        ok = approach_reachable(obs, self.som, self.spec.world.approach_mm, face, ratios)
+        return float(ratios[int(np.argmax(ok))] if ok.any() else ratios[0])
+
     def _replace(self) -> None:
         """Put the object back at a random pose; it must be looked at again."""
         self.s["pose"] = self._random_pose(self.s["object"])
@@ -335,7 +359,7 @@ class NoveltyExploreLearner:
                                self.rng)
             if face is not None:
                 normal = outward_normals(np.asarray(obs.vertices_mm))[face]
-                ratio = float(self.rng.uniform(*self.spec.ratio_range))
+                ratio = self._ratio(obs, face)
                 key = f"push-{s['pushes']}"
                 s["pending"] = {"key": key, "face": face, "ratio": ratio}
                 self._keep_rng()
@@ -402,6 +426,7 @@ class NoveltyExploreLearner:
         s["obs"] = obs.model_dump()
 
     def _evaluate(self, face: int, ratio: float, result: NoveltyPushResult) -> None:
+        """Figure 3 on one push, then boredom, then the next start (or a re-placement)."""
         s, spec = self.s, self.spec
         entry = self._entry()
         before, after = result.before, result.after
@@ -459,9 +484,11 @@ class NoveltyExploreLearner:
 
     @property
     def done(self) -> bool:
+        """Bored of (or given up on) every object."""
         return bool(self.s["done"])
 
     def progress(self) -> Progress:
+        """Pushes so far, with the current object's novelty (eq. 2) as `best`."""
         s = self.s
         nov = object_novelty(self._entry()["face_novelty"]) if s["shape"] is not None else None
         return Progress(done=s["pushes"], total=self.spec.max_trials * len(self.spec.objects),
@@ -508,6 +535,7 @@ class NoveltyExploreLearner:
 
     @classmethod
     def _som(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomData:
+        """The job's SOM from the fetched primitives, checked against the job's camera."""
         if not isinstance(spec, NoveltyExploreJob):
             raise ValueError(f"NoveltyExploreLearner runs novelty_explore jobs, not {spec.kind}")
         prim = primitives.get(spec.som_id)
@@ -521,6 +549,7 @@ class NoveltyExploreLearner:
 
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> NoveltyExploreLearner:
+        """A fresh learner for a `novelty_explore` job, moving the finger with its SOM."""
         return cls(spec, cls._som(spec, primitives))
 
     @classmethod
@@ -540,10 +569,11 @@ def shape_data(entry: dict[str, Any], primitive_keys: list[str]) -> ShapeData:
 
 
 def push_primitive_data(shape_key: str, p: dict[str, Any]) -> PushPrimitiveData:
-    """The store form of a push primitive, with the mean move it made."""
-    shift = np.mean(np.asarray(p["shifts_mm"], dtype=float), axis=0)
+    """The store form of a push primitive, with the median move it made (robust to the odd
+    push merged into it that also tipped the object)."""
+    shift = np.median(np.asarray(p["shifts_mm"], dtype=float), axis=0)
     return PushPrimitiveData(shape_key=shape_key, face=p["face"],
                              displacement=tuple(p["displacement"]),
                              target_points=p["target_points"], origin=ObjectPose(**p["origin"]),
                              shift_mm=(float(shift[0]), float(shift[1])),
-                             rotation_deg=float(np.mean(p["rotations_deg"])))
+                             rotation_deg=float(np.median(p["rotations_deg"])))

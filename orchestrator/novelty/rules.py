@@ -86,6 +86,7 @@ class PushPrimitive:
     rotations_deg: list[float] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
+        """A JSON-able copy (for the learner's checkpoint)."""
         return asdict(self)
 
 

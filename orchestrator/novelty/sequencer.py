@@ -39,21 +39,27 @@ def wrap(angle_deg: float, period_deg: float) -> float:
 
 
 def plan_push(primitives: list[PushPrimitiveData], x_err_mm: float, rot_err_deg: float,
-              period_deg: float, *, mm_per_deg: float = 0.5, min_push_mm: float = 1.0,
+              period_deg: float, *, height_mm: float | None = None, height_tol_mm: float = 3.0,
+              mm_per_deg: float = 0.5, min_push_mm: float = 1.0,
               skip: frozenset[int] = frozenset()) -> PlannedPush | None:
     """The push that best reduces |x error| + mm_per_deg |rotation error|, or None if none helps.
 
     `x_err_mm` and `rot_err_deg` are goal minus current; the rotation error is compared modulo
-    `period_deg` (the shape's symmetry: 180 for a block, 360/n for a regular n-gon).
+    `period_deg` (the shape's symmetry: 180 for a block, 360/n for a regular n-gon). Given the
+    object's centroid height, only primitives learned at that height (eq. 10's O_k: the same
+    resting face, so a tip learned on a standing block is not tried on a lying one) compete.
+    A turning primitive is stopped after 1.5 times its remembered move, so a push that slides
+    instead of tipping cannot run away.
     """
     now = abs(x_err_mm) + mm_per_deg * abs(wrap(rot_err_deg, period_deg))
     best: PlannedPush | None = None
     best_cost = now
     for i, p in enumerate(primitives):
-        if i in skip:
+        if i in skip or (height_mm is not None
+                         and abs(p.origin.z_mm - height_mm) > height_tol_mm):
             continue
         shift = p.shift_mm[0]
-        stop = None
+        stop = max(1.5 * abs(shift), 10.0)
         if abs(p.rotation_deg) < TRANSLATION_DEG:
             if shift * x_err_mm <= 0 or abs(x_err_mm) < min_push_mm:
                 continue

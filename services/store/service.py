@@ -9,7 +9,7 @@ from typing import Any
 
 import zenoh
 
-from client.bus import DexlabError, payload_of, serve
+from bus import DexlabError, payload_of, serve
 from schemas.codec import decode
 from schemas.errors import Error, ErrorCode
 from schemas.keys import Keys
@@ -87,7 +87,7 @@ class StoreService:
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:
     """Run the store until SIGINT/SIGTERM."""
-    from client.bus import open_session, wait_for_signal
+    from bus import open_session, wait_for_signal
 
     session = open_session(connect, config_file=config_file)
     store = StoreService(session, data_dir, Keys(prefix)).start()

@@ -118,11 +118,12 @@ def decode_frames(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def relative_motion(start_frame: np.ndarray, motion: np.ndarray) -> np.ndarray:
-    """Apply a hand-frame motion (T, 9; the first row the identity) to a start frame: the
-    origin translates by the motion's position and the axes turn by its rotation."""
+    """Carry a start frame along a motion (T, 9) as it moves from its own first pose: the
+    origin translates as the motion's origin does and the axes turn as its axes do (both in
+    the hand frame)."""
     p0, r0 = decode_frames(start_frame)
     dp, dr = decode_frames(motion)
-    rot = np.einsum("tij,jk->tik", dr, r0[0])
+    rot = np.einsum("tij,kj,kl->til", dr, dr[0], r0[0])
     return np.column_stack([p0[0] + dp - dp[0], rot[:, :, 0], rot[:, :, 1]])
 
 

@@ -38,8 +38,7 @@ _RUNS: dict[tuple[float, ...], VsfRun] = {}
 def _runner(grasp: DmpGrasp) -> VsfRun:
     key = (*grasp.object.size_mm, grasp.object.mass_g, grasp.timestep_s)
     if key not in _RUNS:
-        size = tuple(v / 1000.0 for v in grasp.object.size_mm)
-        _RUNS[key] = VsfRun(build_hand(size, grasp.object.mass_g / 1000.0, grasp.timestep_s))
+        _RUNS[key] = VsfRun(build_hand(grasp.object, grasp.timestep_s))
     return _RUNS[key]
 
 
@@ -137,14 +136,14 @@ class DmpExecExecutor:
         def anchored(start_frame: np.ndarray) -> np.ndarray:
             if request.goal_frame == "hand":
                 return traj + response * (start_frame - traj[0])
-            return relative_motion(start_frame, _motion_of(traj))
+            return relative_motion(start_frame, traj)
 
         runner = _runner(request.grasp)
         rec = runner.run(_contacts(request.grasp, rng),
                          np.asarray(request.grasp.object_offset_mm) / 1000.0, times, anchored,
                          settings, rng)
         if request.goal_frame == "start":
-            goal = relative_motion(rec.start_frame, _motion_of(np.vstack([traj[0], goal])))[-1]
+            goal = relative_motion(rec.start_frame, np.vstack([traj[0], goal]))[-1]
         p_goal, r_goal = decode_frames(goal)
         p_end, r_end = decode_frames(rec.final_frame)
         return DmpExecResult(
@@ -165,9 +164,3 @@ class DmpExecExecutor:
                               start_response=np.linspace(1.0, 0.0, len(t)).tolist(),
                               goal=traj[-1].tolist(), goal_frame="start")
 
-
-def _motion_of(traj: np.ndarray) -> np.ndarray:
-    """The hand-frame motion (first row the identity) that carries traj[0] along `traj`."""
-    p, r = decode_frames(traj)
-    rel = np.einsum("tij,kj->tik", r, r[0])
-    return np.column_stack([p - p[0], rel[:, :, 0], rel[:, :, 1]])

@@ -18,7 +18,7 @@ import numpy as np
 
 from schemas.es import EsTrialRequest, EsTrialResult
 from workers.executors.base import StepBudgetExceeded, TrialFailed
-from workers.grasp import STATE, Grasp, grasp, scene_hash, tip_forces
+from workers.grasp import STATE, Grasp, grasp, tip_forces
 from workers.scenes.es_scene import EsModel
 from workers.sensing.es_noise import perceive, pose_change
 
@@ -62,24 +62,27 @@ def move(es: EsModel, data: mujoco.MjData, target: np.ndarray, step_budget: int,
     n_ramp = max(1, round(RAMP_S / dt))
     n_settle = round(SETTLE_MAX_S / dt)
     start = data.ctrl[es.actuators].copy()
+    ramp = start + np.linspace(1.0 / n_ramp, 1.0, n_ramp)[:, None] * (target - start)
     peak = peak.copy()
     steps = 0
 
-    def advance(n: int) -> None:
-        nonlocal steps, peak
+    def spend(n: int) -> None:
+        nonlocal steps
         if steps + n > step_budget:
             raise StepBudgetExceeded(f"needs more than the step budget of {step_budget} steps")
-        mujoco.mj_step(m, data, n)
         steps += n
-        peak = np.maximum(peak, tip_forces(es, data))
 
-    for i in range(1, n_ramp + 1):
-        data.ctrl[es.actuators] = start + (i / n_ramp) * (target - start)
-        advance(1)
+    spend(n_ramp)
+    for row in ramp:  # the hot loop: one servo update, one step, one FSR peak per 2 ms
+        data.ctrl[es.actuators] = row
+        mujoco.mj_step(m, data)
+        np.maximum(peak, data.sensordata[es.touch], out=peak)
     _check(data)
     oq, ov = es.object_qpos, es.object_dof
-    for _ in range(0, n_settle, CHECK_STEPS):
-        advance(CHECK_STEPS)
+    for _ in range(0, n_settle, CHECK_STEPS):  # settling is smooth: peaks every 20 ms suffice
+        spend(CHECK_STEPS)
+        mujoco.mj_step(m, data, CHECK_STEPS)
+        np.maximum(peak, data.sensordata[es.touch], out=peak)
         _check(data)
         if np.linalg.norm(data.qpos[oq:oq + 3] - origin) * 1000.0 > DROP_MM:
             return Motion(steps, peak, dropped=True)
@@ -104,8 +107,9 @@ class EsTrialExecutor:
     def __init__(self) -> None:
         self._data: OrderedDict[str, mujoco.MjData] = OrderedDict()
 
-    def _scratch(self, key: str, g: Grasp) -> mujoco.MjData:
+    def _scratch(self, g: Grasp) -> mujoco.MjData:
         """This executor's MjData for a scene, made once per scene hash."""
+        key = g.key
         if key not in self._data:
             self._data[key] = mujoco.MjData(g.es.model)
             if len(self._data) > self.max_scenes:
@@ -126,7 +130,7 @@ class EsTrialExecutor:
             raise TrialFailed(f"command has {x.size} numbers; the scene's virtual-finger table "
                               f"expects {es.vf.shape[1]}")
         m = es.model
-        d = self._scratch(scene_hash(request.scene), g)
+        d = self._scratch(g)
         mujoco.mj_setState(m, d, g.state, STATE)
         d.warning.number[:] = 0
         lo, hi = m.actuator_ctrlrange[es.actuators].T

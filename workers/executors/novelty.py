@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -154,6 +155,7 @@ class SomBabbleExecutor:
         self.cache = SceneCache()
 
     def run(self, request: SomBabbleRequest) -> SomBabbleResult:
+        """The LED pixels seen for each pose of the request."""
         t0 = time.perf_counter()
         scene = self.cache.get(request.world, None)
         sim, cam = scene.sim, scene.camera
@@ -179,6 +181,7 @@ class SomBabbleExecutor:
                                wall_s=time.perf_counter() - t0)
 
     def example_request(self) -> SomBabbleRequest:
+        """Two poses at 320x240."""
         return SomBabbleRequest(world=PushWorld(image_width=320, image_height=240),
                                 joints=[(0.0, 0.3, 0.3), (-0.4, 0.5, 0.5)])
 
@@ -210,6 +213,7 @@ class _Track:
         self.still_s = self.still_s + dt if shift < STILL_MM and abs(rot) < STILL_DEG else 0.0
 
     def displacement_mm(self) -> float:
+        """How far the centroid has moved since the start."""
         return float(np.hypot(*(self.last.centroid_mm - self.start.centroid_mm)))
 
 
@@ -228,6 +232,7 @@ class NoveltyPushExecutor:
         self.cache = SceneCache()
 
     def run(self, request: NoveltyPushRequest) -> NoveltyPushResult:
+        """Settle the start pose, look, match the shape, and push if a face is given."""
         t0 = time.perf_counter()
         world, shape = request.world, request.shape
         scene = self.cache.get(world, shape)
@@ -244,7 +249,8 @@ class NoveltyPushExecutor:
             match = ShapeMatch(key=key, distance=dist)
 
         def result(outcome: PushOutcome, after: Polygon | None, track: _Track | None = None,
-                   target: np.ndarray | None = None, path: list | None = None) -> NoveltyPushResult:
+                   target: np.ndarray | None = None,
+                   path: list[tuple[float, float]] | None = None) -> NoveltyPushResult:
             return NoveltyPushResult(
                 before=observation(before), after=observation(after), match=match,
                 outcome=outcome, moved=bool(track and track.moved),
@@ -262,7 +268,7 @@ class NoveltyPushExecutor:
         return self._push(request, scene, before, result)
 
     def _push(self, request: NoveltyPushRequest, scene: Scene, before: Polygon,
-              result) -> NoveltyPushResult:
+              result: Callable[..., NoveltyPushResult]) -> NoveltyPushResult:
         world = request.world
         sim, cam = scene.sim, scene.camera
         y_face, y_tip = face_plane_y_mm(request.shape), tip_plane_y_mm(world)
@@ -350,4 +356,5 @@ class NoveltyPushExecutor:
         return track.last
 
     def example_request(self) -> NoveltyPushRequest:
+        """An observation of the block at 320x240."""
         return NoveltyPushRequest(world=PushWorld(image_width=320, image_height=240))

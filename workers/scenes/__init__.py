@@ -1,1 +1,1 @@
-"""MuJoCo scenes built with MjSpec: the Utah/MIT-like hand, grasped objects, the ES scene."""
+"""MuJoCo scenes built with MjSpec, one module per part: hands, objects and fixtures, worlds."""

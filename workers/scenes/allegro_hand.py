@@ -17,6 +17,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from schemas.es import ObjectSpec
+from workers.scenes.objects import OBJECT_BODY, OBJECT_JOINT, add_object
+
 FINGERS: tuple[str, ...] = ("index", "middle", "ring", "thumb")
 """Index first and thumb last, as eq. (1) numbers them (p_1 index, p_n thumb)."""
 
@@ -45,6 +48,9 @@ TORQUE_LIMIT_NM = 0.7
 THUMB_TORQUE_LIMIT_NM = 1.2
 """Motor limits (N m): the thumb balances three fingers, so it is stronger."""
 
+CONTACT: dict = {"condim": 4, "friction": [1.0, 0.005, 0.0001]}
+"""Object and fingertip contacts: friction 1 with torsional friction (condim 4)."""
+
 OBJECT_CENTRE_M: tuple[float, float, float] = (0.006, 0.0, -0.118)
 """Where the default grasp holds the prism in the hand frame (reachable through the paper's
 translations from +1 cm to -2.37 cm in x)."""
@@ -63,11 +69,11 @@ class HandModel:
     dof_adr: np.ndarray
     object_body: int
     object_qpos: int
-    object_dof: int
     torque_limits: np.ndarray
 
     @property
     def nj(self) -> int:
+        """Number of hand joints (16)."""
         return len(self.qpos_adr)
 
 
@@ -78,9 +84,8 @@ def default_contacts(size_m: tuple[float, float, float]) -> np.ndarray:
     return np.array([[hx, p, 0.0], [hx, 0.0, 0.0], [hx, -p, 0.0], [-hx, 0.0, 0.0]])
 
 
-def build_hand(size_m: tuple[float, float, float], mass_kg: float,
-               timestep_s: float = 0.002) -> HandModel:
-    """Compile the hand with a free prism of `size_m` (x, y, z) placed at OBJECT_CENTRE_M."""
+def build_hand(obj: ObjectSpec, timestep_s: float = 0.002) -> HandModel:
+    """Compile the hand with the free object `obj` placed at OBJECT_CENTRE_M."""
     spec = mujoco.MjSpec()
     spec.compiler.degree = False
     opt = spec.option
@@ -104,26 +109,21 @@ def build_hand(size_m: tuple[float, float, float], mass_kg: float,
         pos, side = bases[finger]
         limit = THUMB_TORQUE_LIMIT_NM if finger == "thumb" else TORQUE_LIMIT_NM
         _add_finger(spec, palm, finger, pos, side, limit)
-    obj = spec.worldbody.add_body(name="object", pos=list(OBJECT_CENTRE_M))
-    obj.add_freejoint(name="object_free")
-    obj.add_geom(name="object_geom", type=mujoco.mjtGeom.mjGEOM_BOX,
-                 size=[s / 2 for s in size_m], mass=mass_kg, contype=1, conaffinity=2,
-                 condim=4, friction=[1.0, 0.005, 0.0001], rgba=[0.8, 0.5, 0.2, 1])
+    add_object(spec, obj, list(OBJECT_CENTRE_M), contact=CONTACT)
     model = spec.compile()
     names = [f"{f}_{j}" for f in FINGERS for j in JOINTS]
     jids = [model.joint(n).id for n in names]
     limits = np.array([THUMB_TORQUE_LIMIT_NM if n.startswith("thumb") else TORQUE_LIMIT_NM
                        for n in names])
-    free = model.joint("object_free").id
+    free = model.joint(OBJECT_JOINT).id
     return HandModel(
         model=model,
         tip_sites=np.array([model.site(f"{f}_tip").id for f in FINGERS]),
         tip_geoms=np.array([model.geom(f"{f}_tip").id for f in FINGERS]),
         qpos_adr=np.array([model.jnt_qposadr[j] for j in jids]),
         dof_adr=np.array([model.jnt_dofadr[j] for j in jids]),
-        object_body=model.body("object").id,
+        object_body=model.body(OBJECT_BODY).id,
         object_qpos=int(model.jnt_qposadr[free]),
-        object_dof=int(model.jnt_dofadr[free]),
         torque_limits=limits,
     )
 
@@ -153,11 +153,11 @@ def _add_finger(spec: mujoco.MjSpec, palm: mujoco.MjsBody, finger: str, pos: lis
             length = LINKS_M[i - 1]
             body.add_geom(name=f"{finger}_{joint}_geom", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                           fromto=[0, 0, -0.004, 0, 0, -length + 0.004],
-                          size=[LINK_RADIUS_M, 0, 0], contype=2, conaffinity=0, condim=4,
-                          mass=0.02, friction=[1.0, 0.005, 0.0001], rgba=[0.1, 0.1, 0.1, 1])
+                          size=[LINK_RADIUS_M, 0, 0], contype=2, conaffinity=0, mass=0.02,
+                          rgba=[0.1, 0.1, 0.1, 1], **CONTACT)
     body.add_geom(name=f"{finger}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE,
                   size=[TIP_RADIUS_M, 0, 0], pos=[0, 0, -LINKS_M[2]], contype=2, conaffinity=0,
-                  condim=4, mass=0.005, friction=[1.0, 0.005, 0.0001], rgba=[0.9, 0.9, 0.9, 1])
+                  mass=0.005, **CONTACT, rgba=[0.9, 0.9, 0.9, 1])
     body.add_site(name=f"{finger}_tip", pos=[0, 0, -LINKS_M[2]])
 
 

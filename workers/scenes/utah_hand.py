@@ -9,11 +9,21 @@ its normal contact force, as the paper's FSRs did: MuJoCo computes it in C insid
 trial can track every step's peak (the FSR hysteresis) for free, where summing mj_contactForce
 in Python cost more than the step itself (22 us vs 17 us).
 
-Geometry probe (bench/probe_es_geometry.py, noise-free CMA-ES on the x goals, 60x40x40 mm 75 g
-box): with the abduction axes along the opposition axis (tilt 0) each tip spins about its
-contact normal as the fingers abduct, and torsional friction drags the object into a pitch about
-the opposition axis; the probe's figures and the chosen defaults are in the HandSpec defaults
-and in the module constant GEOMETRY_NOTE.
+Geometry (bench/probe_es_geometry.py: noise-free CMA-ES, ~600 trials per goal, the paper's f
+with weights 2/1/10 and the grasp's forces as force goal, 60x40x40 mm 75 g box):
+- A prototype-like hand (bases 110 mm apart, links 45/30/25 mm, abduction axes along the
+  opposition axis, tip torsional friction 0.005 m) floors the x goals at 3.4 deg (7.4 deg with
+  the tips at 70 mm depth), stops the y goals 8 mm short and z = -10 mm 7.8 mm short.
+- The x floor: abducting about the opposition axis spins each tip about its contact normal and
+  torsional friction drags the object into a pitch about the thumb-finger line, the one
+  rotation fingertip positions do not control. Floor vs torsional friction (160 mm hand):
+  0.005 -> 12.3 deg, 0.002 -> 1.9 deg, 0.001 -> 0.27 deg; tilting the abduction axes 60 deg
+  toward the finger (less spin per mm of travel) -> 0.06 deg. 0.001 m is the Hertzian soft-
+  finger value for an 8 mm rubber tip under ~2 N (contact radius ~1.7 mm, torsion ~0.6 mu a).
+- Reach: y = +-25 mm needs one tip to reach 25 mm further in while the other retreats 25 mm at
+  the same depth: bases 160 mm apart, links 50/35/30 mm and the object 65 mm below the palm
+  (a hook grasp: MCP about -2 deg, PIP = DIP about 50 deg) put every Table 2 goal in reach.
+- With these defaults all six goals of Table 2 were reached to <= 0.11 mm and <= 0.07 deg.
 """
 
 from __future__ import annotations
@@ -44,9 +54,6 @@ JOINT_RANGES_DEG: dict[str, tuple[float, float]] = {
 KP_FINGER = 2.0
 KP_THUMB = 6.0
 """Servo stiffness (N m/rad): the thumb balances three fingers, so it is three times stiffer."""
-
-GEOMETRY_NOTE = ""
-
 
 def joint_names() -> list[str]:
     """The 16 joint names in the hand's canonical order (finger-major, then JOINTS)."""

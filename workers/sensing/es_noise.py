@@ -8,7 +8,9 @@ Default noise (NoiseSpec), with reasons:
   nearer the resolution for position and the accuracy for orientation.
 - tactile 0.05 N Gaussian plus hysteresis 0.1: Interlink's FSR guide gives a force
   repeatability of a few percent of the reading and a hysteresis of about +10 % between rising
-  and falling load; with fingertip forces of 1.5-4.5 N a few percent is 0.05-0.2 N.
+  and falling load; with fingertip forces of 1.5-4.5 N a few percent is 0.05-0.2 N. The peak
+  is the trial's own (its start is the grasp force): the paper waited between moves for the
+  FSRs to recover, which restoring the grasp state for every trial stands for.
 """
 
 from __future__ import annotations

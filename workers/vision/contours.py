@@ -34,10 +34,12 @@ class Polygon:
 
     @property
     def centroid_mm(self) -> np.ndarray:
+        """The outline's area centroid (plane mm)."""
         return polygon_centroid(self.mm)
 
     @property
     def orientation_deg(self) -> float:
+        """The outline's orientation modulo 360/n deg."""
         return polygon_orientation_deg(self.mm)
 
 

@@ -1,8 +1,8 @@
 """Zenoh sessions and request/reply over queryables, shared by the client and every service.
 
-The client library is the one way to speak to Dexlab, so the services use its transport too:
-config building (explicit endpoints, no multicast), typed `get` with `Error` replies, and a
-queryable wrapper that turns anything a handler raises into an `Error` instead of a crash.
+Config building (explicit endpoints, no multicast), typed `get` with `Error` replies raised as
+`DexlabError`, and a queryable wrapper that turns anything a handler raises into an `Error`
+reply instead of a crash. Imports only zenoh, pydantic and `schemas`.
 """
 
 from __future__ import annotations
