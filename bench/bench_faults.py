@@ -42,7 +42,7 @@ def learn(spec: EsTableJob, port: int, kill_at: int | None) -> tuple[float, int,
         t0 = time.perf_counter()
         job = dx.submit(spec)
         if kill_at is not None:
-            while job.status().trials_done < kill_at:
+            while (status := job.status()).trials_done < kill_at and not status.state.final:
                 time.sleep(0.02)
             st.kill("worker-2", signal.SIGKILL)
             print(f"  killed worker-2 at {job.status().trials_done} trials, "
@@ -66,9 +66,9 @@ def main() -> None:
     spec = demo_table(args.generations)
     ratios = []
     for r in range(args.repeats):
-        base_s, base_trials, _ = learn(spec, args.port, None)
+        base_s, base_trials, _ = learn(spec, args.port + 2 * r, None)
         print(f"[{r + 1}] no faults:          {base_s:7.1f} s, {base_trials} trials", flush=True)
-        fault_s, fault_trials, reissued = learn(spec, args.port + 1, base_trials // 2)
+        fault_s, fault_trials, reissued = learn(spec, args.port + 2 * r + 1, base_trials // 2)
         print(f"[{r + 1}] a worker killed:    {fault_s:7.1f} s, {fault_trials} trials "
               f"({reissued} re-issued)", flush=True)
         if fault_trials != base_trials:

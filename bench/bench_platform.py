@@ -23,6 +23,7 @@ from schemas.es import (
     EsLookupQuery,
     EsPrimitiveData,
     EsPrimitiveJob,
+    EsTableJob,
     EsTrialRequest,
     ObjectSpec,
     OptimizerSpec,
@@ -45,16 +46,20 @@ def in_process_trial_s(n: int) -> float:
     return statistics.median(times)
 
 
-def bus_trial_s(workers: int, generations: int, port: int) -> tuple[float, int]:
-    """Wall time per trial of an es_primitive job through the bus with `workers` workers."""
+def bus_trial_s(workers: int, generations: int, port: int, table: bool = False
+                ) -> tuple[float, int]:
+    """Wall time per trial through the bus with `workers` workers: an es_primitive job (3
+    trials a generation), or with `table` a 2 x 2 es_table job (12 independent trials)."""
     with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
                                                    workers=workers) as st, \
             Client(connect=st.endpoint) as dx:
         warm = dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2)))
         warm.wait(timeout=120)
-        spec = EsPrimitiveJob(goal=EsGoal(pose=(25, 0, 0, 0, 0, 0)),
-                              optimizer=OptimizerSpec(max_generations=generations,
-                                                      threshold=-1e-9))
+        optimizer = OptimizerSpec(max_generations=generations, threshold=-1e-9)
+        goals = [EsGoal(pose=(25, 0, 0, 0, 0, 0)), EsGoal(pose=(0, 25, 0, 0, 0, 0))]
+        spec = (EsTableJob(objects=[ObjectSpec(), ObjectSpec(size_mm=(60, 50, 40))],
+                           goals=goals, optimizer=optimizer) if table
+                else EsPrimitiveJob(goal=goals[0], optimizer=optimizer))
         t0 = time.perf_counter()
         status = dx.submit(spec).wait(timeout=600)
         wall = time.perf_counter() - t0
@@ -98,13 +103,15 @@ def main() -> None:
     args = ap.parse_args()
     local = in_process_trial_s(args.trials)
     one, n1 = bus_trial_s(1, args.generations, args.port)
-    two, n2 = bus_trial_s(2, args.generations, args.port + 1)
-    p50, p99, rate = lookup_latency(args.lookups, args.port + 2)
-    print(f"in-process ES trial, median:        {local * 1e3:7.2f} ms")
-    print(f"through the bus, 1 worker:          {one * 1e3:7.2f} ms/trial ({n1} trials)")
-    print(f"through the bus, 2 workers:         {two * 1e3:7.2f} ms/trial ({n2} trials)")
-    print(f"bus cost per trial (1 worker/local): {one / local:6.2f}x")
-    print(f"throughput 2 workers / 1 worker:     {one / two:6.2f}x")
+    t1, m1 = bus_trial_s(1, args.generations // 2, args.port + 1, table=True)
+    t2, m2 = bus_trial_s(2, args.generations // 2, args.port + 2, table=True)
+    p50, p99, rate = lookup_latency(args.lookups, args.port + 3)
+    print(f"in-process ES trial, median:          {local * 1e3:7.2f} ms")
+    print(f"es_primitive through the bus, 1 worker: {one * 1e3:7.2f} ms/trial ({n1} trials)")
+    print(f"bus cost per trial (bus / in-process):  {one / local:6.2f}x")
+    print(f"es_table, 1 worker:                     {t1 * 1e3:7.2f} ms/trial ({m1} trials)")
+    print(f"es_table, 2 workers:                    {t2 * 1e3:7.2f} ms/trial ({m2} trials)")
+    print(f"throughput 2 workers / 1 worker:        {t1 / t2:6.2f}x")
     print(f"store ES lookup: p50 {p50:.2f} ms, p99 {p99:.2f} ms, {rate:.0f} lookups/s (1 client)")
 
 

@@ -5,15 +5,16 @@ A package of its own so that `workers`, `orchestrator`, `services` and `client` 
 """
 
 from bus.rpc import (
-                     BusTimeout,
-                     DexlabError,
-                     make_config,
-                     open_session,
-                     payload_of,
-                     request,
-                     serve,
-                     wait_for_signal,
+    BusTimeout,
+    DexlabError,
+    make_config,
+    open_session,
+    payload_of,
+    reply,
+    request,
+    serve,
+    wait_for_signal,
 )
 
-__all__ = ["BusTimeout", "DexlabError", "make_config", "open_session", "payload_of", "request",
-           "serve", "wait_for_signal"]
+__all__ = ["BusTimeout", "DexlabError", "make_config", "open_session", "payload_of", "reply",
+           "request", "serve", "wait_for_signal"]

@@ -88,16 +88,20 @@ def request(session: zenoh.Session, key: str, payload: BaseModel | dict | None,
                            message=f"nothing answers {key}: is the service running and connected?"))
 
 
-Handler = Callable[[zenoh.Query], BaseModel]
+Handler = Callable[[zenoh.Query], BaseModel | None]
 
 
 def serve(session: zenoh.Session, key: str, handler: Handler) -> zenoh.Queryable:
-    """Declare a queryable whose handler returns a model; failures become `Error` replies."""
+    """Declare a queryable whose handler returns a model; failures become `Error` replies.
+
+    A handler that returns None keeps the query and answers later with `reply` (long-polls).
+    """
 
     def on_query(query: zenoh.Query) -> None:
         try:
             answer = handler(query)
-            query.reply(query.key_expr, encode(answer))
+            if answer is not None:
+                query.reply(query.key_expr, encode(answer))
         except WireError as exc:
             _reply_error(query, exc.error)
         except DexlabError as exc:
@@ -108,6 +112,14 @@ def serve(session: zenoh.Session, key: str, handler: Handler) -> zenoh.Queryable
                                       message=f"{type(exc).__name__}: {exc}"))
 
     return session.declare_queryable(key, on_query)
+
+
+def reply(query: zenoh.Query, answer: BaseModel) -> None:
+    """Answer a query a handler deferred; a querier that has gone away is not an error."""
+    try:
+        query.reply(query.key_expr, encode(answer))
+    except Exception:
+        log.debug("could not reply to %s", query.key_expr)
 
 
 def _reply_error(query: zenoh.Query, error: Error) -> None:

@@ -7,6 +7,7 @@ the job served longest ago), so several jobs progress together whatever their si
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 
@@ -53,8 +54,12 @@ class Scheduler:
             del self._kinds[key]
 
     def lease(self, worker_id: str, kinds: set[str], now: float,
-              lease_s: dict[str, float], attempts: dict[TrialKey, int]) -> TrialKey | None:
-        """Hand the next trial of one of `kinds` to `worker_id`, fairly across jobs."""
+              lease_s: Callable[[str], float] = lambda job_id: 30.0,
+              attempts: Callable[[TrialKey], int] = lambda key: 0) -> TrialKey | None:
+        """Hand the next trial of one of `kinds` to `worker_id`, fairly across jobs.
+
+        `lease_s(job_id)` is the job's lease length, `attempts(key)` the trial's leases so far.
+        """
         best: tuple[int, int, str] | None = None
         for job_id, q in self._jobs.items():
             if any(kind in kinds for _, kind in q.pending):
@@ -69,8 +74,8 @@ class Scheduler:
         trial_id = q.pending[i][0]
         del q.pending[i]
         key = (job_id, trial_id)
-        attempt = attempts.get(key, 0) + 1
-        self._leases[key] = LeaseInfo(worker_id, now + lease_s.get(job_id, 30.0), attempt)
+        attempt = attempts(key) + 1
+        self._leases[key] = LeaseInfo(worker_id, now + lease_s(job_id), attempt)
         q.leased += 1
         self._tick += 1
         q.last_served = self._tick

@@ -18,7 +18,7 @@ from typing import Any
 
 import zenoh
 
-from bus import DexlabError, payload_of, request, serve
+from bus import DexlabError, payload_of, reply, request, serve
 from orchestrator.jobdb import JobDB, JobRow
 from orchestrator.learners import LEARNERS, Learner
 from orchestrator.scheduler import Scheduler
@@ -60,6 +60,7 @@ class OrchestratorConfig:
     max_attempts: int = 5
     max_active_jobs: int = 1000
     max_queued_trials: int = 200_000
+    max_waiting_leases: int = 4096
     store_timeout_s: float = 5.0
     tick_s: float = 0.05
 
@@ -73,6 +74,7 @@ class _Active:
     learner: Learner
     requests: dict[str, TrialRequest] = field(default_factory=dict)
     attempts: dict[str, int] = field(default_factory=dict)
+    revoked: set[str] = field(default_factory=set)  # trials whose last lease expired or died
     seq: int = 0
     event_seq: int = 0
     trials_done: int = 0
@@ -95,6 +97,7 @@ class Orchestrator:
         self._alive: set[str] = set()
         self._dead_since: dict[str, float] = {}
         self._outgoing: list[tuple[str, bytes]] = []
+        self._waiting: list[tuple[zenoh.Query, LeaseRequest, float]] = []
         self._stop = threading.Event()
         self._decls: list[Any] = []
         self._thread = threading.Thread(target=self._loop, name="orchestrator-loop", daemon=True)
@@ -124,6 +127,10 @@ class Orchestrator:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=5)
+        with self.lock:
+            for query, _req, _until in self._waiting:
+                reply(query, LeaseReply(retry_after_s=1.0))
+            self._waiting = []
         for d in self._decls:
             try:
                 d.undeclare()
@@ -242,24 +249,50 @@ class Orchestrator:
         return CancelReply(job_id=job_id, state=JobState.CANCELLED)
 
     # trials/lease -----------------------------------------------------------------------
-    def _on_lease(self, query: zenoh.Query) -> LeaseReply:
+    def _on_lease(self, query: zenoh.Query) -> LeaseReply | None:
         req = decode(LeaseRequest, payload_of(query))
-        now = time.time()
         with self.lock:
-            lease_s = {jid: j.spec.lease_s for jid, j in self.active.items()}
-            attempts = {(jid, tid): n for jid, j in self.active.items()
-                        for tid, n in j.attempts.items()}
-            key = self.sched.lease(req.worker_id, set(req.kinds), now, lease_s, attempts)
-            if key is None:
-                return LeaseReply(retry_after_s=0.2)
-            job = self.active[key[0]]
-            info = self.sched.holder(key)
-            assert info is not None
-            job.attempts[key[1]] = info.attempt
-            with self.db.transaction() as c:
-                self.db.set_trial(c, key[0], key[1], attempts=info.attempt, worker_id=req.worker_id)
-            return LeaseReply(lease=Lease(job_id=key[0], trial_id=key[1], attempt=info.attempt,
-                                          deadline=info.deadline, request=job.requests[key[1]]))
+            lease = self._try_lease(req)
+            if lease is not None:
+                return LeaseReply(lease=lease)
+            if req.wait_s > 0 and len(self._waiting) < self.cfg.max_waiting_leases:
+                self._waiting.append((query, req, time.time() + req.wait_s))
+                return None  # long-poll: answered by _serve_waiting when work appears
+            return LeaseReply(retry_after_s=0.2)
+
+    def _try_lease(self, req: LeaseRequest) -> Lease | None:
+        """Lease the next fair trial of `req.kinds` to its worker, persisting the attempt."""
+        def lease_s(job_id: str) -> float:
+            return self.active[job_id].spec.lease_s
+
+        def attempts(key: tuple[str, str]) -> int:
+            return self.active[key[0]].attempts.get(key[1], 0)
+
+        key = self.sched.lease(req.worker_id, set(req.kinds), time.time(), lease_s, attempts)
+        if key is None:
+            return None
+        job = self.active[key[0]]
+        info = self.sched.holder(key)
+        assert info is not None
+        job.attempts[key[1]] = info.attempt
+        job.revoked.discard(key[1])
+        with self.db.transaction() as c:
+            self.db.set_trial(c, key[0], key[1], attempts=info.attempt, worker_id=req.worker_id)
+        return Lease(job_id=key[0], trial_id=key[1], attempt=info.attempt,
+                     deadline=info.deadline, request=job.requests[key[1]])
+
+    def _serve_waiting(self, now: float | None = None) -> None:
+        """Answer parked lease queries: with work if there is some, or 'none' once they expire."""
+        keep = []
+        for query, req, until in self._waiting:
+            lease = self._try_lease(req)
+            if lease is not None:
+                reply(query, LeaseReply(lease=lease))
+            elif now is not None and now >= until:
+                reply(query, LeaseReply(retry_after_s=0.0))
+            else:
+                keep.append((query, req, until))
+        self._waiting = keep
 
     # trials/*/*/result ------------------------------------------------------------------
     def _on_result(self, sample: zenoh.Sample) -> None:
@@ -278,7 +311,8 @@ class Orchestrator:
             if holder is not None and (holder.worker_id != outcome.worker_id
                                        or holder.attempt != outcome.attempt):
                 return  # a revoked lease's late result
-            if holder is None and outcome.attempt != current:
+            if holder is None and (outcome.attempt != current
+                                   or outcome.trial_id in job.revoked):
                 return
             if (outcome.result is not None
                     and outcome.result.kind != job.requests[outcome.trial_id].kind):
@@ -294,6 +328,7 @@ class Orchestrator:
         """Count one trial's outcome: tell the learner, checkpoint, ask more, all atomically."""
         del job.requests[trial_id]
         job.attempts.pop(trial_id, None)
+        job.revoked.discard(trial_id)
         failed = result is None
         with self.db.transaction() as c:
             self.db.set_trial(c, job.row_id, trial_id, state="failed" if failed else "done",
@@ -388,6 +423,9 @@ class Orchestrator:
         self._outgoing.append((self.keys.job_events(job.row_id), encode(event)))
 
     def _flush_outgoing(self) -> None:
+        """Publish what the last change produced, and hand new trials to parked workers."""
+        if self._waiting:
+            self._serve_waiting()
         out, self._outgoing = self._outgoing, []
         for key, body in out:
             self.session.put(key, body)
@@ -421,12 +459,16 @@ class Orchestrator:
                     lost += self.sched.release_worker(worker_id)
             for job_id, trial_id in lost:
                 job = self.active.get(job_id)
+                if job:
+                    job.revoked.add(trial_id)
                 if job and job.attempts.get(trial_id, 0) >= self.cfg.max_attempts:
                     self.sched.complete((job_id, trial_id))
                     self._conclude(job, trial_id, None,
                                    f"lost {self.cfg.max_attempts} leases (dead or frozen workers)",
                                    None)
             self._flush_outgoing()
+            if self._waiting:
+                self._serve_waiting(now)
         if now >= self._store_backoff_until:
             self._flush_store()
         with self.lock:

@@ -38,6 +38,8 @@ class LeaseRequest(Wire):
 
     worker_id: str = Field(min_length=1, max_length=128)
     kinds: list[str] = Field(min_length=1, max_length=32)
+    wait_s: Finite = Field(0.0, ge=0, le=30, description="Long-poll: hold the query this long "
+                           "for work to appear instead of answering 'none' at once.")
 
 
 class Lease(Wire):

@@ -94,13 +94,17 @@ class Stack:
     def start(self, timeout: float = 60.0) -> Stack:
         """Start everything and wait until the services answer and the workers are alive."""
         self.data_dir.mkdir(parents=True, exist_ok=True)
-        self.start_router()
-        self.start_store()
-        self.start_orchestrator()
-        self.start_recorder()
-        for _ in range(self.workers):
-            self.start_worker()
-        self.wait_ready(timeout)
+        try:
+            self.start_router()
+            self.start_store()
+            self.start_orchestrator()
+            self.start_recorder()
+            for _ in range(self.workers):
+                self.start_worker()
+            self.wait_ready(timeout)
+        except BaseException:
+            self.stop()  # `with Stack(...)` never reaches __exit__ when start fails
+            raise
         return self
 
     def wait_ready(self, timeout: float = 60.0, workers: int | None = None) -> None:

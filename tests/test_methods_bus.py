@@ -8,6 +8,8 @@ from client import Client, DexlabError
 from schemas.dmp import DmpDemonstrateJob, DmpReproduceJob, DmpRolloutQuery, OperatorMotion
 from schemas.errors import ErrorCode
 from schemas.jobs import JobState
+from schemas.novelty import (NoveltyExploreJob, PushPrimitivesQuery, PushWorld, ShapeMatchQuery,
+                             SomCalibrateJob)
 
 SHORT = OperatorMotion(translation_mm=(-5.0, 0.0, 0.0), move_s=0.5, duration_s=0.8)
 
@@ -35,3 +37,24 @@ def test_dmp_demonstrate_then_reproduce_through_the_bus(stack_factory):
         with pytest.raises(DexlabError) as err:
             dx.submit(DmpReproduceJob(dmp_id="missing"))
         assert err.value.code == ErrorCode.NOT_FOUND and "missing" in str(err.value)
+
+
+def test_som_calibrate_then_novelty_explore_through_the_bus(stack_factory):
+    world = PushWorld(image_width=320, image_height=240, vision_period_s=0.05)
+    st = stack_factory(workers=2)
+    with Client(connect=st.endpoint, prefix=st.prefix, timeout=10) as dx:
+        som = dx.submit(SomCalibrateJob(world=world, samples=600, batch=150, rows=14, cols=14,
+                                        epochs=30, test_points=40)).wait(timeout=180)
+        assert som.state == JobState.DONE, som.error
+        (som_prim,) = dx.store.list(kind="som")
+        job = dx.submit(NoveltyExploreJob(som_id=som_prim.id, world=world, max_trials=40,
+                                          seed=3))
+        status = job.wait(timeout=240)
+        assert status.state == JobState.DONE, status.error
+        (shape,) = dx.store.list(kind="shape", job_id=job.id)
+        pushes = dx.store.lookup(PushPrimitivesQuery(shape_id=shape.id))
+        assert pushes.primitives and all(p.face is not None for p in pushes.primitives)
+        match = dx.store.lookup(ShapeMatchQuery(vertices_px=shape.data.vertices_px))
+        assert match.shape_id == shape.id and match.distance < 0.01
+        triangle = dx.store.lookup(ShapeMatchQuery(vertices_px=[(0, 0), (40, 0), (20, 30)]))
+        assert triangle.shape_id is None  # a triangle is not the block

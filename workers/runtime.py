@@ -28,6 +28,9 @@ from workers.executors import EXECUTORS, Executor, TrialFailed
 
 log = logging.getLogger(__name__)
 
+LONG_POLL_S = 2.0
+"""How long the orchestrator may hold a lease query while it has no work for this worker."""
+
 
 def _non_finite(value: Any, path: str = "result") -> str | None:
     """The path of the first NaN or infinity inside a dumped result, or None."""
@@ -87,11 +90,12 @@ class Worker:
 
     def run(self, stop: threading.Event) -> None:
         """The pull loop: lease, run, put; back off while there is no work or no orchestrator."""
-        ask = LeaseRequest(worker_id=self.worker_id, kinds=self.kinds)
+        ask = LeaseRequest(worker_id=self.worker_id, kinds=self.kinds, wait_s=LONG_POLL_S)
         idle = 0.0
         while not stop.is_set():
             try:
-                reply = request(self.session, self.keys.lease, ask, LeaseReply, timeout=5.0)
+                reply = request(self.session, self.keys.lease, ask, LeaseReply,
+                                timeout=LONG_POLL_S + 5.0)
             except DexlabError as exc:
                 log.debug("no lease: %s", exc)
                 stop.wait(min(1.0, 0.1 + idle))

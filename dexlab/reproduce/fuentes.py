@@ -70,8 +70,8 @@ THRESHOLD = -25.0
 plus force and sensor-noise terms; also OptimizerSpec's default. Table 2 stops at it."""
 
 LOOSE_THRESHOLD = -100.0
-"""A level the simulated hand reaches on most goals (e.g. 4 mm and 7 deg, or 2 mm, 8 deg and
-1 N of force error), so the optimisers can be told apart where the paper's level is not met."""
+"""A coarse level (e.g. 4 mm and 7 deg, or 2 mm, 8 deg and 1 N of force error): how fast each
+optimiser gets near, and a level to compare on should a hand not reach the paper's."""
 
 THRESHOLDS = (THRESHOLD, LOOSE_THRESHOLD)
 
@@ -491,9 +491,8 @@ def _report(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dict, cu
         "(1+1)-ES); CMA-ES popsize 3, sigma0 the same. Start x0 = 0.",
         f"- Thresholds: f >= {THRESHOLD:g} (the paper's accuracy: its Table 2 averages 2.1 mm "
         f"and 3.7 deg, about f = -22 before force and noise terms; also OptimizerSpec's "
-        f"default) and f >= {LOOSE_THRESHOLD:g} (about 4 mm and 7 deg: what the simulated hand "
-        "reaches on most goals, so the optimisers can be told apart where the paper's level "
-        "is not met).",
+        f"default) and f >= {LOOSE_THRESHOLD:g} (a coarse level, about 4 mm and 7 deg: how fast "
+        "each optimiser gets near).",
         f"- Budgets: Table 2 and the generalisation table stop at f >= {THRESHOLD:g} or "
         f"{budget.table_generations} generations; the comparison gives every run "
         f"{3 * budget.compare_generations} trials, {budget.seeds} seeds (0..{budget.seeds - 1}) "
@@ -526,25 +525,61 @@ def _report(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dict, cu
             f"{np.median([r['errors'][1] for r in new]):.2f} deg ({sum(r['dropped'] for r in new)}"
             f" drops of {len(new)}).")
     lines += [
-        "", "## Differences from the paper", "",
-        "- A simulated hand, not the Utah/MIT hand: geometry, compliance and contact differ. In "
-        "this hand both virtual fingers abducting together move the object in x but also tilt "
-        "it, a coupling no 6-D command removes, so the orientation error of the translation "
-        "goals has a floor of several degrees (FACTS.md); the paper's O. errors range 0.3-7.5 "
-        "deg. Where a goal did not reach the paper's threshold it is this floor (and, for the y "
-        "goals, how far the pinch can roll the object), not the search, that stops it: the "
-        "grey seed curves flatten at the same level.",
-        "- The paper stopped each primitive at its (unstated) precision threshold after about 50 "
-        "generations; we stop at f >= -25, which the simulated hand meets on some goals only, "
-        "and otherwise report the state after the generation budget.",
+        "", "## Differences from the paper", "", *_differences(raw, budget, row0, opt),
+    ]
+    return lines
+
+
+def _differences(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dict
+                 ) -> list[str]:
+    """The discussion of how this run differs from the paper's section 3, with its numbers."""
+    b = 3 * budget.compare_generations
+    o_err = [pose_errors(e["pose_goal"], e["true_perception"])[1] for e in row0]
+    gens = [trials_to("modified_es", e["history"], THRESHOLD) for e in row0]
+    gens_txt = ", ".join(f"{e['goal']} {'not reached' if g is None else g // 3}"
+                         for e, g in zip(row0, gens, strict=True))
+    med = {m: opt[f"{THRESHOLD:g}/all/{m}"] for m in METHODS}
+    slow = max(budget.goals, key=lambda g: opt[f"{THRESHOLD:g}/{g}/modified_es"]["quantiles"][1])
+    one = [r["result"] for r in raw["runs"] if r["method"] == "one_plus_one"]
+    stored = float(np.median([r["history"][-1] for r in one])) if one else float("nan")
+    true_one = float(np.median([_true_f(r) for r in one])) if one else float("nan")
+    general = [r for r in raw["generalisation"] if not r["prototype"]]
+    lines = [
+        "- A simulated hand, not the Utah/MIT hand: geometry, compliance and contact differ, "
+        "and the hand's geometry is still being tuned, so these numbers hold for the hand of "
+        f"this run. Orientation errors of Table 2 here: {min(o_err):.2f}-{max(o_err):.2f} deg "
+        "(the paper: 0.26-7.51 deg).",
+        "- The paper ran each primitive until an unstated precision threshold, about 50 "
+        "generations on average (63 for +x, 48 for -y). Here the Table 2 runs met "
+        f"f >= {THRESHOLD:g} after {gens_txt} generations, and over the comparison's seeds the "
+        f"modified ES needed a median {_fmt_trials(med['modified_es']['quantiles'][1], b)} "
+        f"trials ({med['modified_es']['reached']}/{med['modified_es']['n']} reached within "
+        f"{b}); the slowest goal was {slow}. Our threshold may be stricter than the paper's, "
+        "and the force term (10 per N^2, hysteresis included) weighs in too.",
         "- The sensors are simulated: Gaussian pose noise and tactile noise with hysteresis, "
         "seeded per trial, in place of a Flock of Birds tracker and Interlink FSRs; the "
         "noise-free pose ('true') is available here, which the paper could not measure.",
-        "- The paper reports one run per goal; the comparison here adds seeds and peers "
-        "(a plain (1+1)-ES and CMA-ES) the paper did not run. The (1+1)-ES and CMA-ES stop on "
-        "a single (possibly lucky) measurement, the modified ES on the parent measured again, "
-        "which is why the 'verified' column matters.",
-        "- Generalisation: the paper shows one new object qualitatively (Figure 9); here the "
-        "errors are measured, and the nearest prototype's plain command is the baseline.",
+        "- The paper reports one run per goal and no peer optimiser; here every goal has "
+        f"{budget.seeds} seeds and two peers. CMA-ES (popsize 3, the same trials per "
+        f"generation) reached f >= {THRESHOLD:g} in a median "
+        f"{_fmt_trials(med['cma']['quantiles'][1], b)} trials ({med['cma']['reached']}/"
+        f"{med['cma']['n']}, {med['cma']['verified']} verified noise-free at the end) against "
+        f"the modified ES's {_fmt_trials(med['modified_es']['quantiles'][1], b)} "
+        f"({med['modified_es']['reached']}/{med['modified_es']['n']}, "
+        f"{med['modified_es']['verified']} verified); CMA-ES stops on its best single sample "
+        "(optimistic under noise), which the 'verified' column checks. The plain (1+1)-ES, "
+        f"which never re-measures its parent, reached it {med['one_plus_one']['reached']}/"
+        f"{med['one_plus_one']['n']} times: its stored parent value ended at a median f = "
+        f"{stored:.0f} while that parent's noise-free f was {true_one:.0f}, the lucky, "
+        "over-valued parent that section 2.2's re-execution of the parent guards against.",
     ]
+    if general:
+        lines.append(
+            "- Generalisation: the paper shows one new object qualitatively (Figure 9); here "
+            f"{len(NEW_OBJECTS)} new objects x {len(budget.goals)} goals are measured: the "
+            f"interpolated commands left {np.median([r['errors'][0] for r in general]):.2f} mm / "
+            f"{np.median([r['errors'][1] for r in general]):.2f} deg (median), the nearest "
+            "prototype's own command "
+            f"{np.median([r['nearest_errors'][0] for r in general]):.2f} mm / "
+            f"{np.median([r['nearest_errors'][1] for r in general]):.2f} deg.")
     return lines
