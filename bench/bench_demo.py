@@ -17,7 +17,7 @@ from dexlab.demo import run
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--generations", type=int, default=40)
+    ap.add_argument("--generations", type=int, default=300)
     ap.add_argument("--port", type=int, default=7480)
     args = ap.parse_args()
     times = {}

@@ -8,6 +8,7 @@ from bus.rpc import (
     BusTimeout,
     DexlabError,
     make_config,
+    open_service_session,
     open_session,
     payload_of,
     reply,
@@ -16,5 +17,5 @@ from bus.rpc import (
     wait_for_signal,
 )
 
-__all__ = ["BusTimeout", "DexlabError", "make_config", "open_session", "payload_of", "reply",
-           "request", "serve", "wait_for_signal"]
+__all__ = ["BusTimeout", "DexlabError", "make_config", "open_service_session", "open_session",
+           "payload_of", "reply", "request", "serve", "wait_for_signal"]

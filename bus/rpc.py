@@ -68,6 +68,12 @@ def open_session(connect: str | list[str] | None = DEFAULT_ENDPOINT, *, mode: st
     return zenoh.open(make_config(mode, endpoints, listen, config_file, overrides))
 
 
+def open_service_session(connect: list[str], config_file: Path | None = None) -> zenoh.Session:
+    """A long-running service's session: it waits for the router instead of exiting, so the
+    services of one deployment may start in any order (zenoh's `connect/timeout_ms: -1`)."""
+    return open_session(connect, config_file=config_file, overrides={"connect/timeout_ms": -1})
+
+
 def request(session: zenoh.Session, key: str, payload: BaseModel | dict | None,
             answer: type[T] | TypeAdapter[T], timeout: float = 5.0) -> T:
     """`get` one reply from `key` and validate it as `answer`; an `Error` reply is raised."""

@@ -59,7 +59,7 @@ def _learning_curves(entries: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def run(out: Path, workers: int = 2, port: int = 7447, generations: int = 40) -> Path:
+def run(out: Path, workers: int = 2, port: int = 7447, generations: int = 300) -> Path:
     """Run the demo into `out`; returns the report's path."""
     spec = EsTableJob(name="demo table", objects=PROTOTYPES, goals=GOALS, table="demo",
                       optimizer=OptimizerSpec(max_generations=generations))

@@ -493,9 +493,9 @@ class Orchestrator:
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:
     """Run the orchestrator until SIGINT/SIGTERM."""
-    from bus import open_session, wait_for_signal
+    from bus import open_service_session, wait_for_signal
 
-    session = open_session(connect, config_file=config_file)
+    session = open_service_session(connect, config_file)
     orch = Orchestrator(session, OrchestratorConfig(data_dir=data_dir, keys=Keys(prefix))).start()
     try:
         wait_for_signal()

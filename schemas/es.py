@@ -158,7 +158,7 @@ class OptimizerSpec(Wire):
     alpha: Finite = Field(0.5, gt=0, lt=1, description="Memory of the gradient estimate z.")
     window: int = Field(10, ge=1, le=1000, description="Success-rate window (footnote 2).")
     threshold: Finite = Field(-25.0, le=0, description="Stop once the parent's f reaches this.")
-    max_generations: int = Field(80, ge=1, le=10_000)
+    max_generations: int = Field(200, ge=1, le=10_000)
     x0: list[Finite] | None = Field(None, description="Starting command; None is zeros.")
 
 

@@ -168,9 +168,9 @@ def summarize(path: Path) -> dict[str, Any]:
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:
     """Run the recorder until SIGINT/SIGTERM."""
-    from bus import open_session, wait_for_signal
+    from bus import open_service_session, wait_for_signal
 
-    session = open_session(connect, config_file=config_file)
+    session = open_service_session(connect, config_file)
     rec = Recorder(session, data_dir, Keys(prefix)).start()
     try:
         wait_for_signal()

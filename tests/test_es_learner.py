@@ -139,6 +139,8 @@ def test_table_asks_all_entries_together_and_emits_each_when_it_finishes() -> No
     assert "generations" in progress.message
     configs = {tuple(e["hand_config"]) for e in result["entries"]}
     assert len(configs) == 2  # one hand configuration j per prototype object
+    for e in result["entries"]:  # the learning curve of every entry, one f per generation
+        assert len(e["history"]) == e["generations"] and e["history"][-1] >= e["history"][0]
 
 
 def drive_with_checkpoint(job: EsTableJob, stop_after: int | None) -> dict:

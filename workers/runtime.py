@@ -119,12 +119,12 @@ def main(connect: list[str], prefix: str, kinds: list[str] | None = None,
     """Run one worker until SIGINT/SIGTERM."""
     import signal
 
-    from bus import open_session
+    from bus import open_service_session
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    session = open_session(connect, config_file=config_file)
+    session = open_service_session(connect, config_file)
     worker = Worker(session, Keys(prefix), kinds)
     log.info("worker %s runs %s", worker.worker_id, worker.kinds)
     try:

@@ -30,6 +30,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
+from dexlab.reproduce import insertion
 from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner, pose_errors, quality
 from orchestrator.local import run_local
 from schemas.es import (
@@ -442,7 +443,14 @@ def run(out_dir: Path, *, quick: bool = False) -> Path:
            "runs": runs, "generalisation": general, "learn_s": learn_s,
            "general_s": time.monotonic() - t0}
     (out_dir / "results.json").write_text(json.dumps(raw))
-    return write(out_dir, raw)
+    report = write(out_dir, raw)
+    study = insertion.run(out_dir, quick=quick)
+    with report.open("a") as f:
+        f.write(f"\n## Insertion task (section 3.1)\n\nThe scripted operator inserted the "
+                f"hexagonal peg in {study['successes']}/{study['starts']} randomised starts "
+                f"({study['success_rate']:.0%}; the paper: over 90%), median "
+                f"{study['moves_median']} moves: `insertion.md`, `insertion.png`.\n")
+    return report
 
 
 def write(out_dir: Path, raw: dict[str, Any]) -> Path:

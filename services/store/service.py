@@ -87,9 +87,9 @@ class StoreService:
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:
     """Run the store until SIGINT/SIGTERM."""
-    from bus import open_session, wait_for_signal
+    from bus import open_service_session, wait_for_signal
 
-    session = open_session(connect, config_file=config_file)
+    session = open_service_session(connect, config_file)
     store = StoreService(session, data_dir, Keys(prefix)).start()
     try:
         wait_for_signal()
