@@ -1,6 +1,6 @@
 """Platform benchmarks (issue 2, item 11): the bus's cost per trial, 1 vs 2 workers, store lookups.
 
-    .venv/bin/python bench/bench_platform.py [--trials 300] [--lookups 2000]
+    .venv/bin/python bench/bench_platform.py [--generations 100] [--lookups 2000]
 
 Prints medians and ratios measured in this one run (the machines are shared and noisy).
 """
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -18,6 +17,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from bus import request
 from client import Client
+from orchestrator.learners.es import EsPrimitiveLearner
+from orchestrator.local import run_local
 from schemas.es import (
     EsGoal,
     EsLookupQuery,
@@ -33,17 +34,20 @@ from services.stack import Stack
 from workers.executors.es import EsTrialExecutor
 
 
-def in_process_trial_s(n: int) -> float:
-    """Median wall time of one ES trial run directly by the executor (grasp cached)."""
+def in_process_trial_s(generations: int) -> float:
+    """Wall time per trial of the same es_primitive job in a local loop (no bus, one process)."""
     ex = EsTrialExecutor()
-    ex.run(EsTrialRequest())
-    times = []
-    for i in range(n):
-        req = EsTrialRequest(command=[0.02 * ((i % 5) - 2)] * 6, seed=i)
-        t0 = time.perf_counter()
-        ex.run(req)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    ex.run(EsTrialRequest())  # compile and grasp once, as a warm worker has
+    learner = EsPrimitiveLearner.create(_primitive_job(generations), {})
+    t0 = time.perf_counter()
+    run_local(learner, ex.run)
+    return (time.perf_counter() - t0) / learner.result()["trials"]
+
+
+def _primitive_job(generations: int) -> EsPrimitiveJob:
+    """The benchmark's job: +25 mm in x for exactly `generations` generations."""
+    return EsPrimitiveJob(goal=EsGoal(pose=(25, 0, 0, 0, 0, 0)),
+                          optimizer=OptimizerSpec(max_generations=generations, threshold=-1e-9))
 
 
 def bus_trial_s(workers: int, generations: int, port: int, table: bool = False
@@ -55,11 +59,10 @@ def bus_trial_s(workers: int, generations: int, port: int, table: bool = False
             Client(connect=st.endpoint) as dx:
         warm = dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2)))
         warm.wait(timeout=120)
-        optimizer = OptimizerSpec(max_generations=generations, threshold=-1e-9)
-        goals = [EsGoal(pose=(25, 0, 0, 0, 0, 0)), EsGoal(pose=(0, 25, 0, 0, 0, 0))]
+        prim = _primitive_job(generations)
         spec = (EsTableJob(objects=[ObjectSpec(), ObjectSpec(size_mm=(60, 50, 40))],
-                           goals=goals, optimizer=optimizer) if table
-                else EsPrimitiveJob(goal=goals[0], optimizer=optimizer))
+                           goals=[prim.goal, EsGoal(pose=(0, 25, 0, 0, 0, 0))],
+                           optimizer=prim.optimizer) if table else prim)
         t0 = time.perf_counter()
         status = dx.submit(spec).wait(timeout=600)
         wall = time.perf_counter() - t0
@@ -97,16 +100,15 @@ def lookup_latency(n: int, port: int) -> tuple[float, float, float]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--generations", type=int, default=100)
-    ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--lookups", type=int, default=2000)
     ap.add_argument("--port", type=int, default=7490)
     args = ap.parse_args()
-    local = in_process_trial_s(args.trials)
+    local = in_process_trial_s(args.generations)
     one, n1 = bus_trial_s(1, args.generations, args.port)
     t1, m1 = bus_trial_s(1, args.generations // 2, args.port + 1, table=True)
     t2, m2 = bus_trial_s(2, args.generations // 2, args.port + 2, table=True)
     p50, p99, rate = lookup_latency(args.lookups, args.port + 3)
-    print(f"in-process ES trial, median:          {local * 1e3:7.2f} ms")
+    print(f"es_primitive in a local loop:           {local * 1e3:7.2f} ms/trial")
     print(f"es_primitive through the bus, 1 worker: {one * 1e3:7.2f} ms/trial ({n1} trials)")
     print(f"bus cost per trial (bus / in-process):  {one / local:6.2f}x")
     print(f"es_table, 1 worker:                     {t1 * 1e3:7.2f} ms/trial ({m1} trials)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from typing import Any, TypeVar
@@ -37,6 +38,12 @@ def _non_finite(data: Any) -> str | None:
     return None
 
 
+@functools.cache
+def _adapter(target: type[T]) -> TypeAdapter[T]:
+    """One TypeAdapter per model class: building one costs far more than a validation."""
+    return TypeAdapter(target)
+
+
 def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
            max_bytes: int = MAX_PAYLOAD_BYTES) -> T:
     """Validate `payload` (JSON) as `target`, or raise `WireError` with a precise `Error`."""
@@ -56,7 +63,7 @@ def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
     if bad is not None:
         raise WireError(Error(code=ErrorCode.INVALID, field=bad,
                               message=f"{bad}: must be a finite number (got NaN or infinity)"))
-    adapter = target if isinstance(target, TypeAdapter) else TypeAdapter(target)
+    adapter = target if isinstance(target, TypeAdapter) else _adapter(target)
     try:
         return adapter.validate_python(data)
     except ValidationError as exc:
