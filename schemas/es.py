@@ -134,7 +134,7 @@ class EsTrialResult(TrialResultBase):
 
     kind: Literal["es_trial"] = "es_trial"
     perception: list[float]
-    true_perception: list[float] = Field(description="The same without sensor noise (scoring only).")
+    true_perception: list[float] = Field(description="The same without noise (scoring only).")
     hand_config: list[float] = Field(description="Joint angles after the grasp: the table's j.")
     grasp_forces: list[float] = Field(description="Fingertip forces measured after the grasp (N).")
     dropped: bool = False
@@ -232,3 +232,26 @@ class EsLookupAnswer(Wire):
     method: Literal["es_table"] = "es_table"
     command: list[float]
     neighbours: list[EsNeighbour]
+
+
+class EsCombineQuery(Wire):
+    """Section 2's algebra: a new manipulation x = sum_k s_k x_k of stored ES primitives."""
+
+    method: Literal["es_combine"] = "es_combine"
+    primitive_ids: list[str] = Field(min_length=1, max_length=64)
+    scales: list[Finite] = Field(min_length=1, max_length=64)
+
+    @model_validator(mode="after")
+    def _one_scale_each(self) -> EsCombineQuery:
+        if len(self.scales) != len(self.primitive_ids):
+            raise ValueError("scales: give one scale per primitive id")
+        return self
+
+
+class EsCombineAnswer(Wire):
+    """The combined command, and the goals the parts were learned for, scaled the same way."""
+
+    method: Literal["es_combine"] = "es_combine"
+    command: list[float]
+    goal: list[float] = Field(description="sum_k s_k g_k: roughly what the command should do.")
+

@@ -8,7 +8,13 @@ from pydantic import Field, TypeAdapter
 
 from schemas.base import Wire
 from schemas.dmp import DmpPrimitiveData, DmpRolloutAnswer, DmpRolloutQuery
-from schemas.es import EsLookupAnswer, EsLookupQuery, EsPrimitiveData
+from schemas.es import (
+    EsCombineAnswer,
+    EsCombineQuery,
+    EsLookupAnswer,
+    EsLookupQuery,
+    EsPrimitiveData,
+)
 from schemas.novelty import (
     PushPrimitiveData,
     PushPrimitivesAnswer,
@@ -22,11 +28,11 @@ from schemas.novelty import (
 PrimitiveData = Annotated[EsPrimitiveData | SomData | ShapeData | PushPrimitiveData
                           | DmpPrimitiveData,
                           Field(discriminator="kind")]
-LookupQuery = Annotated[EsLookupQuery | ShapeMatchQuery | PushPrimitivesQuery
+LookupQuery = Annotated[EsLookupQuery | EsCombineQuery | ShapeMatchQuery | PushPrimitivesQuery
                         | DmpRolloutQuery,
                         Field(discriminator="method")]
-LookupAnswer = Annotated[EsLookupAnswer | ShapeMatchAnswer | PushPrimitivesAnswer
-                         | DmpRolloutAnswer,
+LookupAnswer = Annotated[EsLookupAnswer | EsCombineAnswer | ShapeMatchAnswer
+                         | PushPrimitivesAnswer | DmpRolloutAnswer,
                          Field(discriminator="method")]
 
 PRIMITIVE_DATA = TypeAdapter(PrimitiveData)

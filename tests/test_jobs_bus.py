@@ -13,8 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from client import Client
-from schemas.es import EsGoal, EsPrimitiveJob, EsTableJob, ObjectSpec, OptimizerSpec
+from client import Client, DexlabError
+from schemas.errors import ErrorCode
+from schemas.es import EsCombineQuery, EsGoal, EsPrimitiveJob, EsTableJob, ObjectSpec, OptimizerSpec
 from schemas.jobs import JobState
 from services.recorder import summarize
 
@@ -79,8 +80,18 @@ def test_two_workers_share_one_job(stack_factory):
         assert status.state == JobState.DONE, status.error
         workers = {w for _, _, _, w in trial_rows(st.data_dir, job.id)}
         assert len(workers) == 2
-        assert len(dx.store.list(table="t")) == 4
+        table = {p.id: p.data for p in dx.store.list(table="t")}
+        assert len(table) == 4
         assert_counted_once(st, dx, job.id)
+        # section 2: "scaling and adding" two stored primitives makes a diagonal move
+        x_id, y_id = f"{job.id}.o0-goal0", f"{job.id}.o0-goal1"
+        both = dx.store.lookup(EsCombineQuery(primitive_ids=[x_id, y_id], scales=[0.5, 0.5]))
+        assert both.goal[:2] == [5.0, 5.0]
+        assert both.command == pytest.approx(
+            [0.5 * (a + b) for a, b in zip(table[x_id].command, table[y_id].command, strict=True)])
+        with pytest.raises(DexlabError) as err:
+            dx.store.lookup(EsCombineQuery(primitive_ids=[x_id, "nope"], scales=[1, 1]))
+        assert err.value.code == ErrorCode.NOT_FOUND and err.value.error.field == "primitive_ids.1"
 
 
 def _freeze_while_holding_a_lease(st, name: str, data_dir: Path, job_id: str) -> None:

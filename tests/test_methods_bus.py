@@ -8,8 +8,13 @@ from client import Client, DexlabError
 from schemas.dmp import DmpDemonstrateJob, DmpReproduceJob, DmpRolloutQuery, OperatorMotion
 from schemas.errors import ErrorCode
 from schemas.jobs import JobState
-from schemas.novelty import (NoveltyExploreJob, PushPrimitivesQuery, PushWorld, ShapeMatchQuery,
-                             SomCalibrateJob)
+from schemas.novelty import (
+    NoveltyExploreJob,
+    PushPrimitivesQuery,
+    PushWorld,
+    ShapeMatchQuery,
+    SomCalibrateJob,
+)
 
 SHORT = OperatorMotion(translation_mm=(-5.0, 0.0, 0.0), move_s=0.5, duration_s=0.8)
 

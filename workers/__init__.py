@@ -1,1 +1,1 @@
-"""Stateless simulation workers: MuJoCo scenes, controllers, sensing, one executor per trial kind."""
+"""Stateless simulation workers: MuJoCo scenes, controllers, sensing, an executor per trial kind."""

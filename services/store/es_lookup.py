@@ -23,7 +23,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from schemas.errors import ErrorCode
-from schemas.es import EsLookupAnswer, EsLookupQuery, EsNeighbour, EsPrimitiveData
+from schemas.es import (
+    EsCombineAnswer,
+    EsCombineQuery,
+    EsLookupAnswer,
+    EsLookupQuery,
+    EsNeighbour,
+    EsPrimitiveData,
+)
 
 if TYPE_CHECKING:
     from services.store.lookups import LookupFailed, PrimitiveReader
@@ -130,3 +137,21 @@ def lookup_es_table(query: EsLookupQuery, reader: PrimitiveReader) -> EsLookupAn
         raise _failed(f"table {query.table!r} has no ES primitives; learn it with an "
                       "es_table job", field="table", code=ErrorCode.NOT_FOUND)
     return interpolate(entries, query.hand_config, query.goal)
+
+
+def lookup_es_combine(query: EsCombineQuery, reader: PrimitiveReader) -> EsCombineAnswer:
+    """The store's "es_combine" lookup: scale and add stored primitives (section 2)."""
+    parts = []
+    for k, primitive_id in enumerate(query.primitive_ids):
+        found = reader.get(primitive_id)
+        if found is None or not isinstance(found.data, EsPrimitiveData):
+            raise _failed(f"no ES primitive {primitive_id!r} in the store",
+                          field=f"primitive_ids.{k}", code=ErrorCode.NOT_FOUND)
+        parts.append(found.data)
+    try:
+        command = combine_commands([p.command for p in parts], query.scales)
+        goal = combine_commands([p.goal for p in parts], query.scales)
+    except ValueError as exc:
+        raise _failed(f"the primitives do not combine: {exc}", field="primitive_ids") from None
+    return EsCombineAnswer(command=command, goal=goal)
+

@@ -12,7 +12,7 @@ from typing import Protocol
 from schemas.errors import Error, ErrorCode
 from schemas.store import LookupAnswer, LookupQuery, Primitive
 from services.store.dmp_rollout import lookup_dmp_rollout
-from services.store.es_lookup import lookup_es_table
+from services.store.es_lookup import lookup_es_combine, lookup_es_table
 from services.store.shape_match import lookup_push_primitives, lookup_shape_match
 
 
@@ -37,6 +37,7 @@ class LookupFailed(Exception):
 LookupHandler = Callable[[LookupQuery, PrimitiveReader], LookupAnswer]
 
 LOOKUPS: dict[str, LookupHandler] = {"es_table": lookup_es_table,
+                                     "es_combine": lookup_es_combine,
                                      "dmp_rollout": lookup_dmp_rollout,
                                      "shape_match": lookup_shape_match,
                                      "push_primitives": lookup_push_primitives}
