@@ -384,15 +384,16 @@ class Orchestrator:
             self._event(job, "primitive", JobState.RUNNING, progress,
                         message=record.id, data={"primitive_id": record.id})
         stalled = not done and not asks and not job.requests
+        self._event(job, "progress", JobState.RUNNING, progress)
         fields: dict[str, Any] = dict(checkpoint=job.learner.state(),
                                       progress=progress.model_dump(),
                                       trials_done=job.trials_done, trials_failed=job.trials_failed,
-                                      consecutive_failures=job.consecutive_failures)
+                                      consecutive_failures=job.consecutive_failures,
+                                      event_seq=job.event_seq)
         if done and not job.finishing:
             job.finishing = True
             fields["result"] = job.learner.result()
         self.db.update_job(c, job.row_id, **fields)
-        self._event(job, "progress", JobState.RUNNING, progress)
         if stalled:
             self._end(job, JobState.FAILED, "the learner asked for no trial and waits for none", c)
 
