@@ -57,16 +57,11 @@ class Setting:
 
 
 GRID = [
-    Setting(0.01, 0.05),
-    Setting(0.03, 0.05),
-    Setting(0.05, 0.05),
-    Setting(0.01, 0.0),
-    Setting(0.03, 0.0),
-    Setting(0.05, 0.0),
-    Setting(0.01, 0.05, 0.3),
-    Setting(0.05, 0.0, 0.3),
+    *(Setting(a, b) for b in (0.05, 0.0, -0.05) for a in (0.01, 0.03, 0.05, 0.1)),
+    *(Setting(a, b, 0.3) for a, b in ((0.01, 0.05), (0.03, 0.05), (0.05, 0.0), (0.1, 0.0))),
 ]
-"""The default first; then a faster-growing penalty, no bonus, and a higher face boredom."""
+"""The default (0.01, 0.05) first; a faster-growing penalty, less, no or a negative bonus, then a
+higher face boredom: 16 settings, about 8 minutes wall with 3 seeds on 2 processes."""
 
 
 @dataclass(frozen=True)
