@@ -55,35 +55,54 @@ def peg_in_hole(model: mujoco.MjModel, data: mujoco.MjData, scene: EsScene) -> n
     return np.array([rel[0], rel[1], -rel[2], yaw])
 
 
+class InsertionSession:
+    """The grasped peg over its hole, pressed one virtual-finger command at a time.
+
+    Each `press` adds its joint deltas to the current servo targets and settles, so a session
+    costs one move per press; `run_insertion` is a session run over a whole list.
+    """
+
+    def __init__(self, scene: EsScene, step_budget: int = 200_000) -> None:
+        if scene.fixture is None:
+            raise ValueError("the insertion task needs a scene with a fixture")
+        self.scene = scene
+        self.g = grasp(scene)
+        self.data = mujoco.MjData(self.g.es.model)
+        mujoco.mj_setState(self.g.es.model, self.data, self.g.state, STATE)
+        self.lo, self.hi = self.g.es.model.actuator_ctrlrange[self.g.es.actuators].T
+        self.target = self.g.ctrl.copy()
+        self.budget = step_budget
+        self.dropped = False
+
+    def press(self, x: Sequence[float]) -> InsertionStep:
+        """Execute one command on the current state. Raises StepBudgetExceeded / TrialFailed
+        like a trial once the session's budget is spent or the physics goes unstable."""
+        if self.dropped:
+            raise ValueError("the peg was dropped: start a new session")
+        g, es, d = self.g, self.g.es, self.data
+        self.target = np.clip(self.target + es.vf @ np.asarray(x, dtype=float), self.lo, self.hi)
+        motion = move(es, d, self.target, self.budget, g.object_pos, g.forces)
+        self.budget -= motion.steps
+        mujoco.mj_forward(es.model, d)
+        rel = peg_in_hole(es.model, d, self.scene)
+        forces = tip_forces(es, d)
+        oq = es.object_qpos
+        pose = pose_change(g.object_pos, g.object_quat, d.qpos[oq:oq + 3], d.qpos[oq + 3:oq + 7])
+        self.dropped = motion.dropped or not held(forces)
+        return InsertionStep(
+            command=[float(v) for v in x], peg_in_hole=rel.tolist(),
+            perception=np.concatenate([pose, forces]).tolist(),
+            inserted=bool(rel[2] >= INSERTED_MM), dropped=self.dropped, steps=motion.steps)
+
+
 def run_insertion(scene: EsScene, commands: Sequence[Sequence[float]],
                   step_budget: int = 200_000) -> list[InsertionStep]:
     """Execute `commands` in sequence from the grasp, each a virtual-finger delta on the current
     servo targets; stop after a drop. Raises StepBudgetExceeded / TrialFailed like a trial."""
-    if scene.fixture is None:
-        raise ValueError("the insertion task needs a scene with a fixture")
-    g = grasp(scene)
-    es, m = g.es, g.es.model
-    d = mujoco.MjData(m)
-    mujoco.mj_setState(m, d, g.state, STATE)
-    lo, hi = m.actuator_ctrlrange[es.actuators].T
-    target = g.ctrl.copy()
-    budget = step_budget
+    session = InsertionSession(scene, step_budget)
     out: list[InsertionStep] = []
-    oq = es.object_qpos
     for x in commands:
-        target = np.clip(target + es.vf @ np.asarray(x, dtype=float), lo, hi)
-        motion = move(es, d, target, budget, g.object_pos, g.forces)
-        budget -= motion.steps
-        mujoco.mj_forward(m, d)
-        rel = peg_in_hole(m, d, scene)
-        forces = tip_forces(es, d)
-        pose = pose_change(g.object_pos, g.object_quat, d.qpos[oq:oq + 3], d.qpos[oq + 3:oq + 7])
-        dropped = motion.dropped or not held(forces)
-        out.append(InsertionStep(
-            command=[float(v) for v in x], peg_in_hole=rel.tolist(),
-            perception=np.concatenate([pose, forces]).tolist(),
-            inserted=bool(rel[2] >= INSERTED_MM), dropped=dropped,
-            steps=motion.steps))
-        if dropped:
+        out.append(session.press(x))
+        if out[-1].dropped:
             break
     return out

@@ -8,7 +8,7 @@ it looks at the tracker's pose of the peg relative to the hole (the true pose pl
 tracker's noise, NoiseSpec, averaged over LOOKS readings), presses the primitive that corrects
 the error most out of tolerance (scaled with combine_commands to a key's few-millimetre step,
 less when the error is smaller), and lowers the peg (-z) once x, y and yaw are within
-tolerance. Moves chain on the current state (workers.insertion.run_insertion); an episode ends
+tolerance. Moves chain on the current state (workers.insertion.InsertionSession); an episode ends
 inserted, dropped, or at the move limit.
 """
 
@@ -46,7 +46,7 @@ from schemas.es import (
 from services.store.es_lookup import combine_commands
 from workers.executors.base import StepBudgetExceeded, TrialFailed
 from workers.executors.es import EsTrialExecutor
-from workers.insertion import InsertionStep, run_insertion
+from workers.insertion import InsertionSession, InsertionStep
 
 PEG = ObjectSpec(shape="hex_prism", size_mm=(40, 40, 40), mass_g=50, name="hex peg 40x40")
 """The hexagonal piece: 40 mm across corners (34.6 mm across flats), 40 mm long."""
@@ -261,24 +261,23 @@ def insert(fixture: FixtureSpec, operator: Operator, max_moves: int, seed: int,
            noise: NoiseSpec = NOISE, readings: int = LOOKS) -> Episode:
     """Run the operator on the peg over `fixture` until inserted, dropped or `max_moves` presses.
 
-    Every press re-executes the chain from the grasp (run_insertion is deterministic, so the
-    earlier moves replay exactly) and the operator looks at the last state.
+    One `InsertionSession` carries the state from press to press; the operator looks after each.
     """
     scene = EsScene(object=PEG, fixture=fixture)
     rng = np.random.default_rng(seed)
-    commands: list[list[float]] = [[0.0] * 6]  # a zero press: the settled grasp, the first look
+    press: list[float] = [0.0] * 6  # a zero press: the settled grasp, the first look
     moves: list[Move] = []
     true: list[list[float]] = []
     seen: list[list[float]] = []
     outcome = "move limit"
     blocked = False
+    session = InsertionSession(scene)
     while True:
         try:
-            steps = run_insertion(scene, commands)
+            last = session.press(press)
         except (StepBudgetExceeded, TrialFailed) as exc:
             outcome = f"{type(exc).__name__}: {exc}"
             break
-        last = steps[-1]
         view = look(last, noise, rng, readings)
         true.append(list(last.peg_in_hole))
         seen.append(view.tolist())
@@ -298,7 +297,7 @@ def insert(fixture: FixtureSpec, operator: Operator, max_moves: int, seed: int,
             outcome = choice
             break
         moves.append(choice)
-        commands.append(choice.command)
+        press = choice.command
     return Episode((fixture.offset_mm[0], fixture.offset_mm[1]), fixture.yaw_deg, outcome,
                    moves, true, seen)
 
