@@ -11,7 +11,7 @@ import json
 import sqlite3
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +32,9 @@ CREATE TABLE IF NOT EXISTS trials (
 CREATE INDEX IF NOT EXISTS trials_pending ON trials(job_id, state);
 CREATE TABLE IF NOT EXISTS outbox (
     id TEXT PRIMARY KEY, job_id TEXT NOT NULL, payload TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS checkpoint_parts (
+    job_id TEXT NOT NULL, idx INTEGER NOT NULL, state TEXT NOT NULL,
+    PRIMARY KEY (job_id, idx));
 """
 
 
@@ -81,6 +84,7 @@ class JobDB:
         self._conn.execute("PRAGMA synchronous=NORMAL")
         self._conn.executescript(_SCHEMA)
         self._lock = threading.RLock()
+        self._after_commit: list[Callable[[], None]] = []
 
     def close(self) -> None:
         with self._lock:
@@ -88,15 +92,23 @@ class JobDB:
 
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Connection]:
-        """One atomic unit of change."""
+        """One atomic unit of change; the `after_commit` callbacks run once it is committed."""
         with self._lock:
             self._conn.execute("BEGIN IMMEDIATE")
             try:
                 yield self._conn
             except BaseException:
+                self._after_commit = []
                 self._conn.execute("ROLLBACK")
                 raise
             self._conn.execute("COMMIT")
+            callbacks, self._after_commit = self._after_commit, []
+            for fn in callbacks:
+                fn()
+
+    def after_commit(self, fn: Callable[[], None]) -> None:
+        """Run `fn` when the open transaction commits (never, if it rolls back)."""
+        self._after_commit.append(fn)
 
     # jobs -------------------------------------------------------------------------------
     def insert_job(self, c: sqlite3.Connection, job_id: str, kind: str, name: str,
@@ -139,6 +151,25 @@ class JobDB:
         with self._lock:
             return self._conn.execute(
                 f"SELECT COUNT(*) FROM jobs WHERE state IN ({marks})", states).fetchone()[0]
+
+    def put_parts(self, c: sqlite3.Connection, job_id: str,
+                  parts: dict[int, dict[str, Any]]) -> None:
+        """Write (or replace) the given parts of a job's checkpoint (`PartedLearner`)."""
+        c.executemany("INSERT OR REPLACE INTO checkpoint_parts (job_id, idx, state) "
+                      "VALUES (?,?,?)",
+                      [(job_id, i, json.dumps(v)) for i, v in parts.items()])
+
+    def checkpoint(self, row: JobRow) -> dict[str, Any]:
+        """A job's whole checkpoint: its row's state with the stored parts, in order, under
+        ``"parts"`` when it has any."""
+        with self._lock:
+            rows = self._conn.execute(
+                "SELECT state FROM checkpoint_parts WHERE job_id=? ORDER BY idx",
+                (row.id,)).fetchall()
+        state = dict(row.checkpoint or {})
+        if rows:
+            state["parts"] = [json.loads(r[0]) for r in rows]
+        return state
 
     # trials -----------------------------------------------------------------------------
     def insert_trial(self, c: sqlite3.Connection, job_id: str, trial_id: str, kind: str,

@@ -20,7 +20,7 @@ import zenoh
 
 from bus import DexlabError, payload_of, reply, request, serve
 from orchestrator.jobdb import JobDB, JobRow
-from orchestrator.learners import LEARNERS, Learner
+from orchestrator.learners import LEARNERS, Learner, PartedLearner
 from orchestrator.scheduler import Scheduler
 from schemas.codec import WireError, decode, encode
 from schemas.errors import Error, ErrorCode
@@ -81,6 +81,7 @@ class _Active:
     trials_failed: int = 0
     consecutive_failures: int = 0
     finishing: bool = False
+    parts_synced: bool = False  # the stored checkpoint parts match the learner's last write
 
 
 class Orchestrator:
@@ -142,7 +143,7 @@ class Orchestrator:
     def _resume(self, row: JobRow) -> None:
         try:
             spec = JOB_SPEC.validate_python(row.spec)
-            learner = LEARNERS[row.kind].from_state(spec, row.checkpoint or {})
+            learner = LEARNERS[row.kind].from_state(spec, self.db.checkpoint(row))
         except Exception as exc:
             with self.db.transaction() as c:
                 self.db.update_job(c, row.id, state=JobState.FAILED,
@@ -170,7 +171,7 @@ class Orchestrator:
         if parts == ["jobs", "list"]:
             q = decode(JobsQuery, payload_of(query) or b"{}")
             rows = self.db.jobs(state=q.state, limit=q.limit)
-            return JobsList(jobs=[self._status(r) for r in rows])
+            return JobsList(jobs=[self._status(r, with_result=False) for r in rows])
         if len(parts) == 2:
             return self._status(self._row(parts[1]))
         if len(parts) == 3 and parts[2] == "cancel":
@@ -226,7 +227,7 @@ class Orchestrator:
             raise DexlabError(Error(code=exc.code, field="primitive",
                                     message=f"needed primitive {primitive_id!r}: {exc}")) from None
 
-    def _status(self, row: JobRow) -> JobStatus:
+    def _status(self, row: JobRow, with_result: bool = True) -> JobStatus:
         with self.lock:
             job = self.active.get(row.id)
             pending = (self.sched.pending(row.id) + self.sched.leased(row.id)) if job else 0
@@ -235,7 +236,8 @@ class Orchestrator:
         return JobStatus(job_id=live.id, kind=live.kind, name=live.name, state=live.state,
                          progress=Progress(**live.progress), trials_done=live.trials_done,
                          trials_failed=live.trials_failed, trials_pending=pending,
-                         error=live.error, result=live.result, created_at=live.created_at,
+                         error=live.error, result=live.result if with_result else None,
+                         created_at=live.created_at,
                          updated_at=live.updated_at)
 
     def _cancel(self, job_id: str) -> CancelReply:
@@ -385,7 +387,7 @@ class Orchestrator:
                         message=record.id, data={"primitive_id": record.id})
         stalled = not done and not asks and not job.requests
         self._event(job, "progress", JobState.RUNNING, progress)
-        fields: dict[str, Any] = dict(checkpoint=job.learner.state(),
+        fields: dict[str, Any] = dict(checkpoint=self._checkpoint(c, job),
                                       progress=progress.model_dump(),
                                       trials_done=job.trials_done, trials_failed=job.trials_failed,
                                       consecutive_failures=job.consecutive_failures,
@@ -396,6 +398,18 @@ class Orchestrator:
         self.db.update_job(c, job.row_id, **fields)
         if stalled:
             self._end(job, JobState.FAILED, "the learner asked for no trial and waits for none", c)
+
+    def _checkpoint(self, c: Any, job: _Active) -> dict[str, Any]:
+        """The learner's state for its job row. A parted learner's changed parts go to rows of
+        their own (all of them after a write that did not commit), and the row gets the rest."""
+        learner = job.learner
+        if not isinstance(learner, PartedLearner):
+            return learner.state()
+        head, parts = learner.checkpoint(full=not job.parts_synced)
+        job.parts_synced = False
+        self.db.put_parts(c, job.row_id, parts)
+        self.db.after_commit(lambda: setattr(job, "parts_synced", True))
+        return head
 
     def _end(self, job: _Active, state: JobState, message: str, c: Any = None) -> None:
         """Finish a job (done, failed or cancelled): persist, announce, drop its leases."""

@@ -84,6 +84,9 @@ class JobsQuery(Wire):
 
 
 class JobsList(Wire):
+    """What `jobs/list` answers: statuses without their `result` (a table's result holds
+    every entry's learning curve; `jobs/{id}` has it), newest first."""
+
     jobs: list[JobStatus]
 
 

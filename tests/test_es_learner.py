@@ -165,6 +165,35 @@ def test_checkpoint_round_trip_mid_job_gives_the_same_result(method: str) -> Non
     assert drive_with_checkpoint(job, None) == drive_with_checkpoint(job, 37)
 
 
+def test_checkpoint_parts_are_the_changed_entries_and_rebuild_the_state() -> None:
+    """Merging each step's changed parts reproduces state(); a tell changes one entry only."""
+    job = table_job(seed=5).model_copy(update={"optimizer": OptimizerSpec(
+        threshold=-25.0, max_generations=6)})
+    learner = EsTableLearner.create(job, {})
+    head, stored = learner.checkpoint(full=False)
+    assert head == {} and sorted(stored) == [0, 1, 2, 3]  # everything the first time
+    pending = learner.ask()
+    stored.update(learner.checkpoint(full=False)[1])
+    sizes = []
+    while not learner.done:
+        for a in pending:
+            learner.tell(a.key, linear_stand_in_hand(a.request))
+            learner.take_primitives()
+            head, parts = learner.checkpoint(full=False)
+            sizes.append(len(parts))
+            stored.update(parts)
+            assert {**head, "parts": [stored[i] for i in range(4)]} == learner.state()
+        pending = learner.ask()
+        _, parts = learner.checkpoint(full=False)
+        stored.update(parts)
+    assert max(sizes) == 1 and sizes.count(0) == 0
+    _, everything = learner.checkpoint(full=True)
+    assert sorted(everything) == [0, 1, 2, 3] and learner.checkpoint(full=False)[1] == {}
+    resumed = EsTableLearner.from_state(job, json.loads(json.dumps(
+        {"parts": [stored[i] for i in range(4)]})))
+    assert resumed.result() == learner.result()
+
+
 def test_failed_trials_are_told_and_never_selected() -> None:
     learner = EsPrimitiveLearner.create(primitive_job(), {})
     parent, mutant, extrapolant = learner.ask()

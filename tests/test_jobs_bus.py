@@ -68,7 +68,9 @@ def test_job_runs_submit_lease_result_done(stack_factory):
         prims = dx.store.list(job_id=job.id)
         assert len(prims) == 1 and prims[0].data.kind == "es"
         assert prims[0].provenance.job_kind == "es_primitive"
-        assert dx.jobs()[0].job_id == job.id
+        listed = dx.jobs()[0]  # the listing leaves the result (the learning curve) to jobs/{id}
+        assert listed.job_id == job.id and listed.result is None
+        assert status.result is not None and len(status.result["history"]) >= 4
         assert_counted_once(st, dx, job.id)
 
 
@@ -138,6 +140,9 @@ def test_orchestrator_restart_resumes_without_rerunning(stack_factory):
         assert all(after[t] == ("done", a) for t, a in before.items())  # none re-run
         assert len(dx.store.list(table="t")) == 4
         assert status.trials_done == len(after)
+        with sqlite3.connect(st.data_dir / "orchestrator.sqlite") as db:  # one row an entry
+            assert db.execute("SELECT COUNT(*) FROM checkpoint_parts WHERE job_id=?",
+                              (job.id,)).fetchone()[0] == 4
 
 
 def test_several_jobs_share_the_workers_and_cancel(stack_factory):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from orchestrator.learners.base import Ask, Learner, NewPrimitive
+from orchestrator.learners.base import Ask, Learner, NewPrimitive, PartedLearner
 from orchestrator.learners.dmp import DmpDemonstrateLearner, DmpReproduceLearner
 from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.learners.novelty import NoveltyExploreLearner, SomCalibrateLearner
@@ -16,4 +16,4 @@ LEARNERS: dict[str, type[Learner]] = {
     "novelty_explore": NoveltyExploreLearner,
 }
 
-__all__ = ["LEARNERS", "Ask", "Learner", "NewPrimitive"]
+__all__ = ["LEARNERS", "Ask", "Learner", "NewPrimitive", "PartedLearner"]

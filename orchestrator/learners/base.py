@@ -73,3 +73,18 @@ class Learner(Protocol):
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> Learner: ...
+
+
+@runtime_checkable
+class PartedLearner(Protocol):
+    """A learner whose state is a list of independent parts (an ES table's entries).
+
+    ``state()`` is ``{**head, "parts": [part, ...]}``; `checkpoint` hands out only the parts
+    that changed, so the service rewrites one part per trial instead of the whole table (a
+    trial's checkpoint costs O(1), not O(parts)). `from_state` takes the assembled dict.
+    """
+
+    def checkpoint(self, full: bool) -> tuple[dict[str, Any], dict[int, dict[str, Any]]]:
+        """(the state without its parts, {index: state} of the parts changed since the last
+        call, or of every part when `full`)."""
+        ...

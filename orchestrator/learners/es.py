@@ -250,29 +250,33 @@ class _EsLearner:
                 self.entries.append(_Entry(key, scene, goal, opt,
                                            np.random.default_rng(trial_seq)))
         else:
-            if len(state["entries"]) != len(cells):
+            if len(state["parts"]) != len(cells):
                 raise ValueError("checkpoint does not match the job's objects x goals")
             self.entries = [_Entry.from_state(key, scene, goal, s)
-                            for (key, scene, goal), s in zip(cells, state["entries"],
+                            for (key, scene, goal), s in zip(cells, state["parts"],
                                                              strict=True)]
-        self._owner = {key: e for e in self.entries for key in e.slots}
-        """The entry of each trial in flight."""
+        self._owner = {key: i for i, e in enumerate(self.entries) for key in e.slots}
+        """The entry index of each trial in flight."""
+        self._changed: set[int] = set(range(len(self.entries)))
+        """Entries changed since the last `checkpoint` (all of them at first)."""
 
     def ask(self) -> list[Ask]:
         """Every idle entry's next trials, all at once."""
         asks = []
-        for e in self.entries:
+        for i, e in enumerate(self.entries):
             for a in e.ask(self.spec.noise):
-                self._owner[a.key] = e
+                self._owner[a.key] = i
+                self._changed.add(i)
                 asks.append(a)
         return asks
 
     def tell(self, key: str, result: TrialResult | None, error: str | None = None) -> None:
         """Route an outcome to its entry (failed: f = -inf for that candidate); unknown keys,
         such as a duplicate already counted, are ignored."""
-        entry = self._owner.pop(key, None)
-        if entry is not None:
-            entry.tell(key, result, self.weights)
+        i = self._owner.pop(key, None)
+        if i is not None:
+            self.entries[i].tell(key, result, self.weights)
+            self._changed.add(i)
 
     @property
     def done(self) -> bool:
@@ -282,9 +286,10 @@ class _EsLearner:
     def take_primitives(self) -> list[NewPrimitive]:
         """Entries finished since the last call, each once."""
         out = []
-        for e in self.entries:
+        for i, e in enumerate(self.entries):
             if e.phase == "done" and not e.emitted:
                 e.emitted = True
+                self._changed.add(i)
                 prim = e.primitive(self.spec.table)
                 if prim is not None:
                     out.append(prim)
@@ -296,8 +301,15 @@ class _EsLearner:
         return max(values) if values else None
 
     def state(self) -> dict[str, Any]:
-        """Every entry's optimiser, RNG, in-flight candidates and outcome, as JSON."""
-        return {"entries": [e.state() for e in self.entries]}
+        """Every entry's optimiser, RNG, in-flight candidates and outcome, as JSON: one part
+        an entry (`PartedLearner`)."""
+        return {"parts": [e.state() for e in self.entries]}
+
+    def checkpoint(self, full: bool) -> tuple[dict[str, Any], dict[int, dict[str, Any]]]:
+        """No state besides the entries; the entries changed since the last call (or all)."""
+        changed = range(len(self.entries)) if full else sorted(self._changed)
+        self._changed = set()
+        return {}, {i: self.entries[i].state() for i in changed}
 
     @classmethod
     def required_primitives(cls, spec: JobSpec) -> list[str]:
