@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import json
 import logging
+import resource
 import threading
 import time
 import uuid
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -36,6 +38,9 @@ CHANNELS: dict[str, tuple[str, Any]] = {
 }
 """Channel topic and wire model for each kind of message the recorder keeps."""
 
+MAX_CLOSED = 100_000
+"""Finished jobs remembered so that their stragglers are dropped, not started anew."""
+
 
 @dataclass
 class _Open:
@@ -55,7 +60,8 @@ class Recorder:
         self.dir = data_dir / "records"
         self.dir.mkdir(parents=True, exist_ok=True)
         self._open: dict[str, _Open] = {}
-        self._closed: set[str] = set()
+        self._closed: OrderedDict[str, None] = OrderedDict()
+        """Jobs whose final event was recorded (the latest MAX_CLOSED): later messages drop."""
         self._lock = threading.Lock()
         self._decls: list[Any] = []
 
@@ -107,7 +113,9 @@ class Recorder:
                 rec.file.flush()
             if channel == "event" and message.state.final:
                 self._finish(job_id)
-                self._closed.add(job_id)
+                self._closed[job_id] = None
+                if len(self._closed) > MAX_CLOSED:
+                    self._closed.popitem(last=False)
 
     def _create(self, job_id: str) -> _Open:
         path = self.dir / f"{job_id}.mcap"
@@ -166,10 +174,22 @@ def summarize(path: Path) -> dict[str, Any]:
             "final_state": last_event["state"] if last_event else None}
 
 
+def raise_open_file_limit() -> int:
+    """Lift this process's soft limit on open files to the hard one and return it: every
+    running job holds its MCAP file open, and a desktop's default soft limit is 1024."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard == resource.RLIM_INFINITY or soft < hard:
+        target = hard if hard != resource.RLIM_INFINITY else max(soft, 65536)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+        soft = target
+    return soft
+
+
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:
     """Run the recorder until SIGINT/SIGTERM."""
     from bus import open_service_session, wait_for_signal
 
+    raise_open_file_limit()
     session = open_service_session(connect, config_file)
     rec = Recorder(session, data_dir, Keys(prefix)).start()
     try:

@@ -7,7 +7,11 @@ refused with a reason, every accepted job ending, and the limits answering `LIMI
 
 from __future__ import annotations
 
+import resource
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -97,3 +101,17 @@ def test_queue_length_limit_refuses_with_a_reason(bounded_stack, tmp_path):
                 assert dx.submit(small_table()).id  # cancelling freed the queue
         finally:
             orch.stop()
+
+
+def test_the_recorder_lifts_a_low_open_file_limit_to_the_hard_one():
+    """Every running job holds its MCAP file open: 1,000 active jobs need more than 1024."""
+    code = ("import resource\n"
+            "soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)\n"
+            "resource.setrlimit(resource.RLIMIT_NOFILE, (256, hard))\n"
+            "from services.recorder import raise_open_file_limit\n"
+            "print(raise_open_file_limit(), resource.getrlimit(resource.RLIMIT_NOFILE)[0], hard)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).parent.parent).stdout.split()
+    returned, soft, hard = (int(v) for v in out)
+    assert returned == soft > 256
+    assert soft == hard or hard == resource.RLIM_INFINITY

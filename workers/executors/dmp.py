@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from typing import ClassVar
 
 import numpy as np
@@ -31,14 +32,21 @@ from workers.control.vsf_run import (
 from workers.executors.base import StepBudgetExceeded, TrialFailed
 from workers.scenes.allegro_hand import build_hand, default_contacts
 
-_RUNS: dict[tuple[float, ...], VsfRun] = {}
+_RUNS: OrderedDict[tuple[float, ...], VsfRun] = OrderedDict()
 """Compiled hands by object size, mass and timestep (the executors' only cache)."""
+
+MAX_HANDS = 16
+"""Compiled hands a worker keeps; the least recently used goes first."""
 
 
 def _runner(grasp: DmpGrasp) -> VsfRun:
     key = (*grasp.object.size_mm, grasp.object.mass_g, grasp.timestep_s)
-    if key not in _RUNS:
+    if key in _RUNS:
+        _RUNS.move_to_end(key)
+    else:
         _RUNS[key] = VsfRun(build_hand(grasp.object, grasp.timestep_s))
+        if len(_RUNS) > MAX_HANDS:
+            _RUNS.popitem(last=False)
     return _RUNS[key]
 
 
