@@ -146,12 +146,6 @@ class JobDB:
                     "SELECT * FROM jobs ORDER BY created_at DESC LIMIT ?", (limit,)).fetchall()
         return [_job_row(r) for r in rows]
 
-    def count_jobs(self, states: tuple[str, ...]) -> int:
-        marks = ",".join("?" * len(states))
-        with self._lock:
-            return self._conn.execute(
-                f"SELECT COUNT(*) FROM jobs WHERE state IN ({marks})", states).fetchone()[0]
-
     def put_parts(self, c: sqlite3.Connection, job_id: str,
                   parts: dict[int, dict[str, Any]]) -> None:
         """Write (or replace) the given parts of a job's checkpoint (`PartedLearner`)."""

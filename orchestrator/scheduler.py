@@ -111,9 +111,6 @@ class Scheduler:
             self._requeue(key)
         return held
 
-    def workers_with_leases(self) -> set[str]:
-        return {info.worker_id for info in self._leases.values()}
-
     def pending(self, job_id: str) -> int:
         q = self._jobs.get(job_id)
         return len(q.pending) if q else 0

@@ -14,7 +14,6 @@ class ErrorCode(StrEnum):
     INVALID = "invalid"
     TOO_LARGE = "too_large"
     NOT_FOUND = "not_found"
-    CONFLICT = "conflict"
     UNAVAILABLE = "unavailable"
     LIMIT = "limit"
     TIMEOUT = "timeout"

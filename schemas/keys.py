@@ -36,16 +36,8 @@ class Keys:
         return self._k("jobs", job_id, "cancel")
 
     @property
-    def all_job_status(self) -> str:
-        return self._k("jobs", "*")
-
-    @property
     def all_job_events(self) -> str:
         return self._k("jobs", "*", "events")
-
-    @property
-    def all_job_cancel(self) -> str:
-        return self._k("jobs", "*", "cancel")
 
     # trials
     @property
@@ -78,22 +70,11 @@ class Keys:
         """Liveliness token of a running service (orchestrator, store, recorder)."""
         return self._k("services", name, instance)
 
-    @property
-    def all_services(self) -> str:
-        return self._k("services", "**")
-
     # store: one queryable per query kind
     def store(self, op: str) -> str:
         return self._k("store", op)
-
-    @property
-    def store_all(self) -> str:
-        return self._k("store", "*")
 
     @staticmethod
     def last(key: str, n: int = 1) -> str:
         """The `n`-th chunk from the end of a concrete key (1 = last)."""
         return str(key).split("/")[-n]
-
-
-STORE_OPS = ("put", "get", "list", "delete", "lookup")

@@ -204,16 +204,30 @@ def test_a_table_job_spreads_its_trials_across_three_hosts(hosts_factory):
 
 def test_link_to_a_worker_host_cut_and_restored(hosts_factory):
     hosts = hosts_factory(workers=2)
-    driver = hosts.drive(long_table(60, lease_s=2.0), workers=2)
+    driver = hosts.drive(long_table(120, lease_s=2.0), workers=2)
 
     def done_by_w1() -> set[str]:
         rows = trial_rows(hosts.data_dir, job_id)
         return {t for t, state, _, w in rows if state == "done" and hosts.worker_host(w) == "w1"}
 
+    def leased_to_w1() -> set[str]:
+        rows = trial_rows(hosts.data_dir, job_id)
+        return {t for t, state, _, w in rows if state == "pending" and hosts.worker_host(w) == "w1"}
+
     job_id = driver.stdout.readline().strip()
     assert job_id.startswith("j-"), driver.stderr.read()
     until(lambda: len(done_by_w1()) >= 5, 60, "worker host w1 never ran trials")
-    _ip("-n", hosts.router_ns, "link", "set", hosts.link(1), "down")
+    for _ in range(5):  # cut while w1 holds a lease (not while its lease query is on the wire)
+        _ip("-n", hosts.router_ns, "link", "set", hosts.link(1), "down")
+        time.sleep(0.3)  # a result already past the link lands; the 2 s leases still stand
+        held = leased_to_w1()  # leases w1 holds and cannot return
+        if held:
+            break
+        _ip("-n", hosts.router_ns, "link", "set", hosts.link(1), "up")
+        seen = done_by_w1()
+        until(lambda seen=seen: len(done_by_w1() - seen) >= 3, 30,
+              "w1 did not come back after a short cut")
+    assert held, "w1 never held a lease when the link went down"
     before_cut = done_by_w1()
     time.sleep(4.0)  # past the job's 2 s lease: w1's trial goes to w2
     during_cut = done_by_w1()
@@ -223,6 +237,7 @@ def test_link_to_a_worker_host_cut_and_restored(hosts_factory):
     rows = trial_rows(hosts.data_dir, job_id)
     assert all(state in ("done", "failed") for _, state, _, _ in rows)
     assert status.trials_done + status.trials_failed == len(rows)  # each counted once
-    assert len(during_cut - before_cut) <= 1  # at most a result already on its way
+    assert len(during_cut - before_cut) <= 1  # at most a result already in the orchestrator
     assert done_by_w1() - during_cut, "w1 did not come back after the link did"
-    assert max(attempts for _, _, attempts, _ in rows) >= 2  # the cut-off lease was re-issued
+    attempts = {t: a for t, _, a, _ in rows}
+    assert all(attempts[t] >= 2 for t in held)  # the cut-off lease was re-issued

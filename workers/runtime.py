@@ -130,5 +130,6 @@ def main(connect: list[str], prefix: str, kinds: list[str] | None = None,
     try:
         worker.run(stop)
     finally:
+        log.info("worker %s stops after %d trials", worker.worker_id, worker.trials_run)
         worker.close()
         session.close()

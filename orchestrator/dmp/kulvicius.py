@@ -27,7 +27,6 @@ are fitted by locally weighted regression (DMPBBO's LWR). The forcing term is no
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
@@ -184,16 +183,3 @@ class KulviciusDmp:
         zero = KulviciusDmp(np.zeros((1, self.n_basis)), np.zeros((1, self.n_basis)),
                             np.zeros(1), np.zeros(1), self.tau)
         return zero.rollout(np.ones(1), np.zeros(1), tau, n_samples=n_samples)[1][:, 0]
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able parameters (the store's DMP primitive carries them)."""
-        return {"slopes": self.slopes.tolist(), "offsets": self.offsets.tolist(),
-                "y0": self.y0.tolist(), "goal": self.goal.tolist(), "tau": self.tau}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> KulviciusDmp:
-        """The inverse of `to_dict`."""
-        return cls(slopes=np.asarray(data["slopes"], dtype=float),
-                   offsets=np.asarray(data["offsets"], dtype=float),
-                   y0=np.asarray(data["y0"], dtype=float),
-                   goal=np.asarray(data["goal"], dtype=float), tau=float(data["tau"]))

@@ -150,13 +150,6 @@ def half_perimeter(vertices: np.ndarray) -> float:
     return float(np.hypot(*(np.roll(p, -1, axis=0) - p).T).sum()) / 2.0
 
 
-def polygon_area(vertices: np.ndarray) -> float:
-    """The area of a polygon (N, 2), by the shoelace formula."""
-    p = np.asarray(vertices, dtype=float)
-    q = np.roll(p, -1, axis=0)
-    return abs(float((p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]).sum())) / 2.0
-
-
 def polygon_centroid(vertices: np.ndarray) -> np.ndarray:
     """The area centroid of a polygon (N, 2)."""
     p = np.asarray(vertices, dtype=float)
