@@ -554,12 +554,12 @@ def _differences(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dic
     general = [r for r in raw["generalisation"] if not r["prototype"]]
     lines = [
         "- A simulated hand, not the Utah/MIT hand: geometry, compliance and contact differ, "
-        "and the hand's geometry is still being tuned, so these numbers hold for the hand of "
-        f"this run. Orientation errors of Table 2 here: {min(o_err):.2f}-{max(o_err):.2f} deg "
-        "(the paper: 0.26-7.51 deg).",
+        "so these numbers hold for the simulated hand (its geometry: workers/scenes/"
+        f"utah_hand.py). Orientation errors of Table 2 here: {min(o_err):.2f}-{max(o_err):.2f} "
+        "deg (the paper: 0.26-7.51 deg).",
         "- The paper ran each primitive until an unstated precision threshold, about 50 "
-        "generations on average (63 for +x, 48 for -y). Here the Table 2 runs met "
-        f"f >= {THRESHOLD:g} after {gens_txt} generations, and over the comparison's seeds the "
+        "generations on average (63 for +x, 48 for -y). Generations to "
+        f"f >= {THRESHOLD:g} in the Table 2 runs here: {gens_txt}; over the comparison's seeds the "
         f"modified ES needed a median {_fmt_trials(med['modified_es']['quantiles'][1], b)} "
         f"trials ({med['modified_es']['reached']}/{med['modified_es']['n']} reached within "
         f"{b}); the slowest goal was {slow}. Our threshold may be stricter than the paper's, "
