@@ -20,6 +20,8 @@ def run_local(learner: Learner, run_trial: Callable[[TrialRequest], TrialResult]
     while not learner.done:
         asks = learner.ask()
         if not asks:
+            if learner.done:  # asking can finish a learner (nothing left to try)
+                break
             raise RuntimeError("the learner asked for no trial and waits for none")
         for ask in asks:
             try:

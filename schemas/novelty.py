@@ -262,6 +262,9 @@ class NoveltyExploreJob(JobSpecBase):
     match_threshold: Finite = Field(0.05, ge=0, le=100, description="Eq. 1 (matchShapes I1) "
                                     "above this, or another vertex count: a new shape.")
     max_trials: int = Field(60, ge=1, le=10_000, description="Pushes per object at most.")
+    symmetry: bool = Field(True, description="Explore one face of each mirror pair (section 4: "
+                           "'only faces 1 and 2 were explored due to the object symmetry') and "
+                           "give its primitives, mirrored, to the twin.")
     start_x_range_mm: tuple[Finite, Finite] = (-35.0, 35.0)
     ratio_range: tuple[Finite, Finite] = (0.05, 0.95)
     table: str = Field("default", min_length=1, max_length=100)
@@ -313,6 +316,8 @@ class PushPrimitiveData(Wire):
     origin: ObjectPose
     shift_mm: tuple[float, float] = Field(description="The median centroid move seen (x, z).")
     rotation_deg: float = Field(description="The median rotation seen.")
+    mirrored: bool = Field(False, description="Derived from the twin face's primitive by the "
+                           "shape's mirror symmetry; never pushed on this face.")
 
 
 class ShapeMatchQuery(Wire):

@@ -10,12 +10,19 @@ import numpy as np
 import pytest
 
 from orchestrator.learners.base import NewPrimitive
-from orchestrator.learners.novelty import NoveltyExploreLearner, SomCalibrateLearner
+from orchestrator.learners.novelty import (
+    NoveltyExploreLearner,
+    SomCalibrateLearner,
+    twins_skipped,
+)
 from orchestrator.local import run_local
 from orchestrator.novelty.rules import (
+    INITIAL_FACE_NOVELTY,
     PushPrimitive,
     bored_of_object,
     choose_face,
+    mirror_primitive,
+    mirror_twins,
     normalised_displacement,
     object_novelty,
     outward_normals,
@@ -175,6 +182,44 @@ def test_explore_runs_until_bored_and_emits_shape_and_primitives(explored):
     assert kinds.count("shape") == 1 and kinds.count("push_primitive") >= 2
     state = json.loads(json.dumps(learner.state()))
     assert NoveltyExploreLearner.from_state(spec, state).done
+
+
+def test_only_one_face_of_a_mirror_pair_is_explored_and_its_twin_gets_the_mirror(explored):
+    """Section 4: "only faces 1 and 2 were explored due to the object symmetry"."""
+    _, learner = explored
+    (entry,) = learner.s["shapes"]
+    assert entry["twins"] == [2, 1, 0, 3]  # right and left faces pair up; top and bottom alone
+    pushed = set(entry["pushed"])
+    assert not {0, 2} <= pushed
+    (skipped,) = twins_skipped(entry)
+    assert entry["face_novelty"][skipped] == INITIAL_FACE_NOVELTY  # left alone, as in Table 1
+    explored_face = entry["twins"][skipped]
+    learned = [p for p in entry["primitives"] if p["face"] == explored_face]
+    stored = [p.data for p in _emit_again(learner) if isinstance(p.data, PushPrimitiveData)]
+    mirrors = [p for p in stored if p.mirrored]
+    assert len(mirrors) == len(learned) >= 1 and {p.face for p in mirrors} == {skipped}
+    for m, p in zip(mirrors, learned, strict=True):
+        x, y, a = p["displacement"]
+        assert m.displacement == pytest.approx((-x, y, -a))
+        assert m.target_points == pytest.approx([1 - t for t in p["target_points"]])
+
+
+def test_mirror_twins_and_mirrored_primitives():
+    block = np.array([[20, 0], [20, 38], [-20, 38], [-20, 0]], float)  # ccw from bottom-right
+    assert mirror_twins(block) == [2, 1, 0, 3]
+    noise = np.array([[1.0, 0.5], [0, 0], [-0.5, 0], [0, 1.0]])  # vision's vertices are off
+    assert mirror_twins(block + noise) == [2, 1, 0, 3]
+    assert mirror_twins(np.array([[30, 0], [10, 30], [-20, 0]], float)) == [0, 1, 2]
+    p = PushPrimitive(face=2, displacement=[0.8, -0.3, -0.5], target_points=[0.2, 0.4],
+                      origin={"x_mm": -10.0, "z_mm": 19.5, "theta_deg": 0.0},
+                      shifts_mm=[[12.0, -3.0]], rotations_deg=[-90.0])
+    m = mirror_primitive(p, 0)
+    assert (m.face, m.displacement, m.mirrored) == (0, [-0.8, -0.3, 0.5], True)
+    assert m.target_points == pytest.approx([0.8, 0.6])
+    assert m.shifts_mm == [[-12.0, -3.0]] and m.rotations_deg == [90.0]
+    no_twins = {"face_novelty": [0.5] * 4, "twins": [0, 1, 2, 3], "pushed": [0, 2]}
+    assert twins_skipped(no_twins) == set()  # symmetry off, or an asymmetric shape
+    assert twins_skipped({**no_twins, "twins": [2, 1, 0, 3], "pushed": [2]}) == {0}
 
 
 def _similar_count(log, r) -> int:

@@ -33,6 +33,8 @@ from orchestrator.learners.novelty import (
     SomCalibrateLearner,
     curl_for,
     push_primitive_data,
+    twins_skipped,
+    with_mirrors,
 )
 from orchestrator.local import run_local
 from orchestrator.novelty.rules import outward_normals, resting_pose
@@ -189,7 +191,7 @@ def explore_all(cfg: Settings, som: Primitive, runner: Runner, out_dir: pathlib.
             lr = learner if seed == cfg.block_seeds[0] else explore(
                 cfg, som, runner, [SHAPES["block"]], seed)
             e = lr.s["shapes"][0]
-            library += [push_primitive_data(e["key"], p) for p in e["primitives"]]
+            library += [push_primitive_data(e["key"], p) for p in with_mirrors(e)]
             tips = sum(1 for p in e["primitives"] if abs(np.mean(p["rotations_deg"])) > 45)
             pushes = lr.result()["objects"][0]["pushes"]
             counts.append((pushes, len(e["primitives"])))
@@ -200,8 +202,15 @@ def explore_all(cfg: Settings, som: Primitive, runner: Runner, out_dir: pathlib.
                   f"(paper: {PAPER_TRIALS} trials, {PAPER_PRIMITIVES} primitives).", ""]
     lines += draw_pushes(cfg, results, learner, out_dir)
     plot_novelty(learner, out_dir / "novelty_face_novelty.png")
-    library = library or [push_primitive_data(block["key"], p) for p in block["primitives"]]
+    library = library or [push_primitive_data(block["key"], p) for p in with_mirrors(block)]
     return lines, library, results
+
+
+def _twins_text(entry: dict[str, Any]) -> str:
+    """Which faces symmetry skipped, and whose twins they are."""
+    twins = entry.get("twins") or []
+    skipped = sorted(twins_skipped(entry))
+    return ", ".join(f"face {j} (twin of {twins[j]})" for j in skipped) or "none"
 
 
 def tables(block: dict[str, Any], learner: NoveltyExploreLearner) -> list[str]:
@@ -212,7 +221,9 @@ def tables(block: dict[str, Any], learner: NoveltyExploreLearner) -> list[str]:
              f"**{len(block['primitives'])}**. Paper: {PAPER_TRIALS} trials, {PAPER_PRIMITIVES}"
              " primitives.", "",
              "### Table 1: vertices (camera pixels) and final face novelty", "",
-             "Face j runs from vertex j to vertex j+1 (0 bottom-right, counter-clockwise).", "",
+             "Face j runs from vertex j to vertex j+1 (0 bottom-right, counter-clockwise). "
+             f"Left alone as the mirror twin of an explored face: {_twins_text(block)} (the "
+             "paper: \"only faces 1 and 2 were explored due to the object symmetry\").", "",
              "| vertex / face | X | Y | face novelty | paper X | paper Y | paper novelty |",
              "|---|---|---|---|---|---|---|"]
     for j, ((x, y), f) in enumerate(zip(block["vertices_px"], block["face_novelty"],

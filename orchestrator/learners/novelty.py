@@ -19,6 +19,8 @@ from orchestrator.novelty.rules import (
     bored_of_object,
     choose_face,
     half_perimeter,
+    mirror_primitive,
+    mirror_twins,
     normalised_displacement,
     object_novelty,
     outward_normals,
@@ -281,7 +283,9 @@ class NoveltyExploreLearner:
     observation trial (no push) opens each object and follows every re-placement; an object
     pushed out of the workspace (lost from view, or with no face in reach) is put back at a
     random x on a random face. Observations whose shape is not the object's (a polygon caught
-    mid-fall) are re-placed the same way. Shapes and their primitives are emitted at the end.
+    mid-fall) are re-placed the same way. With `symmetry`, one face of each mirror pair is
+    explored and its primitives are mirrored onto the other (rules.py). Shapes and their
+    primitives are emitted at the end.
     """
 
     def __init__(self, spec: NoveltyExploreJob, som: SomData,
@@ -354,7 +358,9 @@ class NoveltyExploreLearner:
             return []
         while s["obs"] is not None:
             obs = Observation(**s["obs"])
-            reach = face_reachability(obs, self.som, self.spec.world.approach_mm)
+            skipped = twins_skipped(self._entry())
+            reach = [r and j not in skipped for j, r in
+                     enumerate(face_reachability(obs, self.som, self.spec.world.approach_mm))]
             face = choose_face(self._entry()["face_novelty"], reach, self.spec.face_boredom,
                                self.rng)
             if face is not None:
@@ -415,7 +421,9 @@ class NoveltyExploreLearner:
                 "key": f"shape-{len(s['shapes'])}", "name": self.spec.objects[s["object"]].name,
                 "vertices_px": [list(v) for v in obs.vertices_px], "hu": list(obs.hu),
                 "face_novelty": [INITIAL_FACE_NOVELTY] * len(obs.vertices_px),
-                "primitives": [], "trials": 0, "bored": False})
+                "twins": (mirror_twins(np.asarray(obs.vertices_mm)) if self.spec.symmetry
+                          else list(range(len(obs.vertices_px)))),
+                "pushed": [], "primitives": [], "trials": 0, "bored": False})
             index = len(s["shapes"]) - 1
         else:
             index = next(i for i, e in enumerate(s["shapes"]) if e["key"] == key)
@@ -454,15 +462,17 @@ class NoveltyExploreLearner:
         entry["face_novelty"][face] = update_face_novelty(f_before, evaluation, count,
                                                           spec.a, spec.b)
         entry["trials"] += 1
+        if face not in entry.setdefault("pushed", []):
+            entry["pushed"].append(face)
         record.update(evaluation=evaluation, novelty_before=f_before,
                       novelty_after=entry["face_novelty"][face],
-                      object_novelty=object_novelty(entry["face_novelty"]))
+                      object_novelty=explored_novelty(entry))
         s["log"].append(record)
         s["pushes"] += 1
         s["object_pushes"] += 1
         s["pose"] = result.true_end.model_dump()
         s["stuck"] = 0
-        if bored_of_object(entry["face_novelty"], spec.object_boredom):
+        if bored_of_object(explorable_novelty(entry), spec.object_boredom):
             self._finish_object("bored")
             return
         if s["object_pushes"] >= spec.max_trials:
@@ -490,7 +500,7 @@ class NoveltyExploreLearner:
     def progress(self) -> Progress:
         """Pushes so far, with the current object's novelty (eq. 2) as `best`."""
         s = self.s
-        nov = object_novelty(self._entry()["face_novelty"]) if s["shape"] is not None else None
+        nov = explored_novelty(self._entry()) if s["shape"] is not None else None
         return Progress(done=s["pushes"], total=self.spec.max_trials * len(self.spec.objects),
                         unit="pushes", best=nov,
                         message=f"object {min(s['object'] + 1, len(self.spec.objects))}"
@@ -504,11 +514,12 @@ class NoveltyExploreLearner:
         s["emitted"] = True
         out = []
         for e in s["shapes"]:
-            keys = [f"{e['key']}.p{i}" for i in range(len(e["primitives"]))]
+            prims = with_mirrors(e)
+            keys = [f"{e['key']}.{'m' if p['mirrored'] else 'p'}{i}"
+                    for i, p in enumerate(prims)]
             out.append(NewPrimitive(key=e["key"], table=self.spec.table,
-                                    quality=object_novelty(e["face_novelty"]),
-                                    data=shape_data(e, keys)))
-            for k, p in zip(keys, e["primitives"], strict=True):
+                                    quality=explored_novelty(e), data=shape_data(e, keys)))
+            for k, p in zip(keys, prims, strict=True):
                 out.append(NewPrimitive(key=k, table=self.spec.table, quality=None,
                                         data=push_primitive_data(e["key"], p)))
         return out
@@ -559,12 +570,41 @@ class NoveltyExploreLearner:
                                                     if k != "som"})
 
 
+def twins_skipped(entry: dict[str, Any]) -> set[int]:
+    """Faces left alone because their mirror twin is the one being explored (section 4)."""
+    twins = entry.get("twins") or range(len(entry["face_novelty"]))
+    pushed = set(entry.get("pushed", ()))
+    return {j for j, k in enumerate(twins) if k != j and k in pushed and j not in pushed}
+
+
+def explorable_novelty(entry: dict[str, Any]) -> list[float]:
+    """The novelty of the faces the learner explores: all but the skipped mirror twins."""
+    skipped = twins_skipped(entry)
+    return [f for j, f in enumerate(entry["face_novelty"]) if j not in skipped]
+
+
+def explored_novelty(entry: dict[str, Any]) -> float:
+    """Eq. 2 over the explored faces: with symmetry, a twin left at 0.5 does not keep the
+    object interesting (an octagon explores 5 of its 8 faces)."""
+    return object_novelty(explorable_novelty(entry))
+
+
+def with_mirrors(entry: dict[str, Any]) -> list[dict[str, Any]]:
+    """A shape's learned primitives, then each one mirrored onto its twin face where the twin
+    was skipped (the store and the sequencer get both directions of every push)."""
+    learned = [PushPrimitive(**p) for p in entry["primitives"]]
+    twins = entry.get("twins") or range(len(entry["face_novelty"]))
+    skipped = twins_skipped(entry)
+    mirrored = [mirror_primitive(p, twins[p.face]) for p in learned if twins[p.face] in skipped]
+    return [p.to_dict() for p in learned + mirrored]
+
+
 def shape_data(entry: dict[str, Any], primitive_keys: list[str]) -> ShapeData:
     """The store form of a shape of the memory."""
     return ShapeData(key=entry["key"], name=entry["name"],
                      vertices_px=[tuple(v) for v in entry["vertices_px"]], hu=entry["hu"],
                      face_novelty=entry["face_novelty"],
-                     object_novelty=object_novelty(entry["face_novelty"]),
+                     object_novelty=explored_novelty(entry),
                      primitive_keys=primitive_keys, trials=entry["trials"], bored=entry["bored"])
 
 
@@ -576,4 +616,5 @@ def push_primitive_data(shape_key: str, p: dict[str, Any]) -> PushPrimitiveData:
                              displacement=tuple(p["displacement"]),
                              target_points=p["target_points"], origin=ObjectPose(**p["origin"]),
                              shift_mm=(float(shift[0]), float(shift[1])),
-                             rotation_deg=float(np.median(p["rotations_deg"])))
+                             rotation_deg=float(np.median(p["rotations_deg"])),
+                             mirrored=bool(p.get("mirrored", False)))

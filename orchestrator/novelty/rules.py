@@ -14,6 +14,11 @@ Garbled equations, as rebuilt from the prose:
   perimeter a tipped 26x38 mm block gives Q near (0.73, -0.13, -0.67), close to Table 2's
   primitive 0 (0.769, -0.342, -0.541), and unlike a slide (dot product 0.73 < 0.85).
 - eq. 12: m = P_k.Q . Q; merge into the most similar primitive of the same face if m > 0.85.
+Symmetry (section 4: "only faces 1 and 2 were explored due to the object symmetry"): faces are
+numbered by where they are in the image, and a face's mirror twin across the vertical line
+through the centroid (the block's left and right faces) is left alone once the other has been
+pushed; eq. 2 then averages the explored faces, and each primitive is mirrored onto the skipped
+twin for the store. Our reading; the paper does not say how it used the symmetry.
 Figure 3's order: a new primitive +0.5; a movement like a known primitive, eq. 3; no movement,
 then "outside workspace?": the target was out of the finger's reach -0.1, else (reached, nothing
 moved) -0.2. A push that moved the object before running out of reach counts as a movement (the
@@ -84,6 +89,8 @@ class PushPrimitive:
     origin: dict[str, float]
     shifts_mm: list[list[float]] = field(default_factory=list)
     rotations_deg: list[float] = field(default_factory=list)
+    mirrored: bool = False
+    """Derived from the twin face's primitive by mirror symmetry (`mirror_primitive`)."""
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able copy (for the learner's checkpoint)."""
@@ -134,6 +141,40 @@ def choose_face(face_novelty: list[float], reachable: list[bool], face_threshold
     top = max(face_novelty[j] for j in options)
     best = [j for j in options if face_novelty[j] >= top - 1e-12]
     return int(best[int(rng.integers(len(best)))])
+
+
+def mirror_twins(vertices: np.ndarray, tol_mm: float = 2.5) -> list[int]:
+    """Each face's mirror image across the vertical line through the centroid (section 4: "only
+    faces 1 and 2 were explored due to the object symmetry"): `twins[j]` is the face that
+    pushing face j from the other side mirrors, `j` itself for a face the mirror maps onto
+    itself, and every face its own twin when the polygon (N, 2; x right, z up) is not
+    left-right symmetric within `tol_mm`."""
+    p = np.asarray(vertices, dtype=float)
+    n = len(p)
+    mirrored = p * [-1.0, 1.0] + [2.0 * polygon_centroid(p)[0], 0.0]
+    twins = []
+    for j in range(n):
+        a, b = mirrored[j], mirrored[(j + 1) % n]
+        for k in range(n):
+            c, d = p[k], p[(k + 1) % n]
+            if max(np.hypot(*(a - d)), np.hypot(*(b - c))) <= tol_mm:
+                twins.append(k)
+                break
+        else:
+            return list(range(n))
+    return twins
+
+
+def mirror_primitive(p: PushPrimitive, face: int) -> PushPrimitive:
+    """A primitive learned on one face, mirrored onto its twin `face`: the move's x and the
+    rotation change sign, and a point at ratio t along the face lies at 1 - t on the twin (the
+    mirror reverses the faces' counter-clockwise direction)."""
+    x, y, a = p.displacement
+    return PushPrimitive(face=face, displacement=[-x, y, -a],
+                         target_points=[1.0 - t for t in p.target_points],
+                         origin={**p.origin, "theta_deg": -p.origin.get("theta_deg", 0.0)},
+                         shifts_mm=[[-dx, dz] for dx, dz in p.shifts_mm],
+                         rotations_deg=[-r for r in p.rotations_deg], mirrored=True)
 
 
 def outward_normals(vertices: np.ndarray) -> np.ndarray:
