@@ -72,7 +72,7 @@ def main() -> None:
     for label, mat in (("plain command", None), ("preconditioned", m)):
         gens = [generations(ex, goal, s, mat, args.generations) for s in range(args.seeds)]
         reached = sorted(g for g in gens if g is not None)
-        median = (np.median([g if g is not None else np.inf for g in gens]))
+        median = np.median([g if g is not None else np.inf for g in gens])
         print(f"{label}: generations to f >= {THRESHOLD:g} per seed {gens}; median "
               f"{median:.0f}, {len(reached)}/{len(gens)} reached", flush=True)
 

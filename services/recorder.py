@@ -178,11 +178,12 @@ def raise_open_file_limit() -> int:
     """Lift this process's soft limit on open files to the hard one and return it: every
     running job holds its MCAP file open, and a desktop's default soft limit is 1024."""
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    if hard == resource.RLIM_INFINITY or soft < hard:
-        target = hard if hard != resource.RLIM_INFINITY else max(soft, 65536)
-        resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
-        soft = target
-    return soft
+    unlimited = resource.RLIM_INFINITY
+    if soft == unlimited or (hard != unlimited and soft >= hard):
+        return soft
+    target = hard if hard != unlimited else max(soft, 65536)
+    resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+    return target
 
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:

@@ -208,9 +208,8 @@ def explore_all(cfg: Settings, som: Primitive, runner: Runner, out_dir: pathlib.
 
 def _twins_text(entry: dict[str, Any]) -> str:
     """Which faces symmetry skipped, and whose twins they are."""
-    twins = entry.get("twins") or []
-    skipped = sorted(twins_skipped(entry))
-    return ", ".join(f"face {j} (twin of {twins[j]})" for j in skipped) or "none"
+    return ", ".join(f"face {j} (twin of {entry['twins'][j]})"
+                     for j in sorted(twins_skipped(entry))) or "none"
 
 
 def tables(block: dict[str, Any], learner: NoveltyExploreLearner) -> list[str]:

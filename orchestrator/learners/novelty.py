@@ -462,7 +462,7 @@ class NoveltyExploreLearner:
         entry["face_novelty"][face] = update_face_novelty(f_before, evaluation, count,
                                                           spec.a, spec.b)
         entry["trials"] += 1
-        if face not in entry.setdefault("pushed", []):
+        if face not in entry["pushed"]:
             entry["pushed"].append(face)
         record.update(evaluation=evaluation, novelty_before=f_before,
                       novelty_after=entry["face_novelty"][face],
@@ -572,9 +572,8 @@ class NoveltyExploreLearner:
 
 def twins_skipped(entry: dict[str, Any]) -> set[int]:
     """Faces left alone because their mirror twin is the one being explored (section 4)."""
-    twins = entry.get("twins") or range(len(entry["face_novelty"]))
-    pushed = set(entry.get("pushed", ()))
-    return {j for j, k in enumerate(twins) if k != j and k in pushed and j not in pushed}
+    pushed = set(entry["pushed"])
+    return {j for j, k in enumerate(entry["twins"]) if k != j and k in pushed and j not in pushed}
 
 
 def explorable_novelty(entry: dict[str, Any]) -> list[float]:
@@ -593,8 +592,7 @@ def with_mirrors(entry: dict[str, Any]) -> list[dict[str, Any]]:
     """A shape's learned primitives, then each one mirrored onto its twin face where the twin
     was skipped (the store and the sequencer get both directions of every push)."""
     learned = [PushPrimitive(**p) for p in entry["primitives"]]
-    twins = entry.get("twins") or range(len(entry["face_novelty"]))
-    skipped = twins_skipped(entry)
+    twins, skipped = entry["twins"], twins_skipped(entry)
     mirrored = [mirror_primitive(p, twins[p.face]) for p in learned if twins[p.face] in skipped]
     return [p.to_dict() for p in learned + mirrored]
 

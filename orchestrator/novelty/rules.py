@@ -168,7 +168,9 @@ def mirror_twins(vertices: np.ndarray, tol_mm: float = 2.5) -> list[int]:
 def mirror_primitive(p: PushPrimitive, face: int) -> PushPrimitive:
     """A primitive learned on one face, mirrored onto its twin `face`: the move's x and the
     rotation change sign, and a point at ratio t along the face lies at 1 - t on the twin (the
-    mirror reverses the faces' counter-clockwise direction)."""
+    mirror reverses the faces' counter-clockwise direction). The origin's orientation flips;
+    its x stays, as the mirror axis is the object's, not the workspace's (the sequencer reads
+    only the origin's height)."""
     x, y, a = p.displacement
     return PushPrimitive(face=face, displacement=[-x, y, -a],
                          target_points=[1.0 - t for t in p.target_points],

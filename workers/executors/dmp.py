@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
+from functools import lru_cache
 from typing import ClassVar
 
 import numpy as np
@@ -19,6 +19,7 @@ from schemas.dmp import (
     OperatorMotion,
     VsfSettings,
 )
+from schemas.es import ObjectSpec
 from workers.control.vsf_run import (
     RunRecord,
     RunSettings,
@@ -32,22 +33,18 @@ from workers.control.vsf_run import (
 from workers.executors.base import StepBudgetExceeded, TrialFailed
 from workers.scenes.allegro_hand import build_hand, default_contacts
 
-_RUNS: OrderedDict[tuple[float, ...], VsfRun] = OrderedDict()
-"""Compiled hands by object size, mass and timestep (the executors' only cache)."""
-
 MAX_HANDS = 16
-"""Compiled hands a worker keeps; the least recently used goes first."""
+"""Compiled hands a worker keeps (the executors' only cache); the least recently used goes."""
+
+
+@lru_cache(maxsize=MAX_HANDS)
+def _compiled(object_json: str, timestep_s: float) -> VsfRun:
+    """The hand compiled around one object (by its canonical JSON) at one timestep."""
+    return VsfRun(build_hand(ObjectSpec.model_validate_json(object_json), timestep_s))
 
 
 def _runner(grasp: DmpGrasp) -> VsfRun:
-    key = (*grasp.object.size_mm, grasp.object.mass_g, grasp.timestep_s)
-    if key in _RUNS:
-        _RUNS.move_to_end(key)
-    else:
-        _RUNS[key] = VsfRun(build_hand(grasp.object, grasp.timestep_s))
-        if len(_RUNS) > MAX_HANDS:
-            _RUNS.popitem(last=False)
-    return _RUNS[key]
+    return _compiled(grasp.object.model_dump_json(), grasp.timestep_s)
 
 
 def _contacts(grasp: DmpGrasp, rng: np.random.Generator) -> np.ndarray:
