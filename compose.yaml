@@ -19,9 +19,19 @@ services:
     ports:
       - "7447:7447"
 
+  # One orchestrator by default; with DEXLAB_SHARDS=2 and `--profile sharded`, two shards
+  # that each own the jobs whose ids hash to them (each its own SQLite file in /data):
+  #   DEXLAB_SHARDS=2 docker compose --profile sharded up
   orchestrator:
     <<: *dexlab
-    command: ["orchestrator", "--connect", "tcp/router:7447", "--data", "/data"]
+    command: ["orchestrator", "--connect", "tcp/router:7447", "--data", "/data",
+              "--shard", "0/${DEXLAB_SHARDS:-1}"]
+
+  orchestrator-1:
+    <<: *dexlab
+    profiles: [sharded]
+    command: ["orchestrator", "--connect", "tcp/router:7447", "--data", "/data",
+              "--shard", "1/${DEXLAB_SHARDS:-2}"]
 
   store:
     <<: *dexlab

@@ -72,14 +72,15 @@ def time_checkpoints(learner: EsTableLearner, pending: list[Ask], trials: int, p
             t0 = time.perf_counter()
             with db.transaction() as c:
                 if parted:
-                    head, parts = learner.checkpoint(full=False)
+                    head, parts, logs = learner.checkpoint(full=False)
                     db.put_parts(c, "job", parts)
+                    db.append_logs(c, "job", logs, full=False)
                     db.update_job(c, "job", checkpoint=head)
                 else:
                     state = learner.state()
                     db.update_job(c, "job", checkpoint=state)
             times.append(time.perf_counter() - t0)
-            sizes.append(len(json.dumps([head, parts] if parted else state)))
+            sizes.append(len(json.dumps([head, parts, logs] if parted else state)))
         pending = learner.ask()
     return 1e3 * float(np.median(times)), float(np.mean(sizes)) / 1e3
 

@@ -11,11 +11,12 @@ from bus.rpc import (
     open_service_session,
     open_session,
     payload_of,
-    reply,
+    reply_bytes,
     request,
+    request_all,
     serve,
     wait_for_signal,
 )
 
 __all__ = ["BusTimeout", "DexlabError", "make_config", "open_service_session", "open_session",
-           "payload_of", "reply", "request", "serve", "wait_for_signal"]
+           "payload_of", "reply_bytes", "request", "request_all", "serve", "wait_for_signal"]

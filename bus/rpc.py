@@ -81,33 +81,56 @@ def request(session: zenoh.Session, key: str, payload: BaseModel | dict | None,
     for reply in session.get(key, payload=body, timeout=timeout):
         if reply.ok is not None:
             return decode(answer, reply.ok.payload.to_bytes(), max_bytes=64 * MAX_PAYLOAD_BYTES)
-        raw = reply.err.payload.to_bytes()
-        try:
-            raise DexlabError(decode(Error, raw))
-        except WireError:
-            text = raw.decode(errors="replace")
-            if "timeout" in text.lower():
-                raise BusTimeout(Error(code=ErrorCode.TIMEOUT,
-                                       message=f"no reply from {key} within {timeout} s")) from None
-            raise DexlabError(Error(code=ErrorCode.INTERNAL, message=text[:500])) from None
+        error = _error_of(reply.err.payload.to_bytes(), key, timeout)
+        raise (BusTimeout if error.code == ErrorCode.TIMEOUT else DexlabError)(error)
     raise BusTimeout(Error(code=ErrorCode.UNAVAILABLE,
                            message=f"nothing answers {key}: is the service running and connected?"))
 
 
-Handler = Callable[[zenoh.Query], BaseModel | None]
+def request_all(session: zenoh.Session, key: str, payload: BaseModel | dict | None,
+                answer: type[T] | TypeAdapter[T], timeout: float = 5.0) -> list[T]:
+    """`get` from every queryable on `key` (orchestrator shards) and validate each reply; an
+    `Error` reply is raised, and no reply at all is `BusTimeout` as for `request`."""
+    body = encode(payload) if payload is not None else b"{}"
+    out: list[T] = []
+    replies = session.get(key, payload=body, timeout=timeout, target=zenoh.QueryTarget.ALL,
+                          consolidation=zenoh.ConsolidationMode.NONE)
+    for r in replies:
+        if r.ok is None:
+            raise DexlabError(_error_of(r.err.payload.to_bytes(), key, timeout))
+        out.append(decode(answer, r.ok.payload.to_bytes(), max_bytes=64 * MAX_PAYLOAD_BYTES))
+    if not out:
+        raise BusTimeout(Error(code=ErrorCode.UNAVAILABLE, message=(
+            f"nothing answers {key}: is the service running and connected?")))
+    return out
+
+
+def _error_of(raw: bytes, key: str, timeout: float) -> Error:
+    """The `Error` an error reply carries (zenoh's own timeout text becomes `timeout`)."""
+    try:
+        return decode(Error, raw)
+    except WireError:
+        text = raw.decode(errors="replace")
+        if "timeout" in text.lower():
+            return Error(code=ErrorCode.TIMEOUT, message=f"no reply from {key} within {timeout} s")
+        return Error(code=ErrorCode.INTERNAL, message=text[:500])
+
+
+Handler = Callable[[zenoh.Query], BaseModel | bytes | None]
 
 
 def serve(session: zenoh.Session, key: str, handler: Handler) -> zenoh.Queryable:
-    """Declare a queryable whose handler returns a model; failures become `Error` replies.
-
-    A handler that returns None keeps the query and answers later with `reply` (long-polls).
+    """Declare a queryable whose handler returns a model (or its JSON bytes); failures become
+    `Error` replies. A handler that returns None keeps the query and answers later with
+    `reply` (long-polls), or leaves it unanswered (a shard that does not own the subject).
     """
 
     def on_query(query: zenoh.Query) -> None:
         try:
             answer = handler(query)
             if answer is not None:
-                query.reply(query.key_expr, encode(answer))
+                query.reply(query.key_expr, answer if isinstance(answer, bytes)
+                            else encode(answer))
         except WireError as exc:
             _reply_error(query, exc.error)
         except DexlabError as exc:
@@ -120,10 +143,10 @@ def serve(session: zenoh.Session, key: str, handler: Handler) -> zenoh.Queryable
     return session.declare_queryable(key, on_query)
 
 
-def reply(query: zenoh.Query, answer: BaseModel) -> None:
+def reply_bytes(query: zenoh.Query, body: bytes) -> None:
     """Answer a query a handler deferred; a querier that has gone away is not an error."""
     try:
-        query.reply(query.key_expr, encode(answer))
+        query.reply(query.key_expr, body)
     except Exception:
         log.debug("could not reply to %s", query.key_expr)
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import queue
 import time
-from collections.abc import Iterator
+import uuid
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ import zenoh
 from pydantic import BaseModel
 from tqdm import tqdm
 
-from bus import BusTimeout, DexlabError, open_session, request
+from bus import BusTimeout, DexlabError, open_session, request, request_all
 from schemas.codec import WireError, decode, encode
 from schemas.errors import Error, ErrorCode
 from schemas.jobs import (
@@ -42,9 +43,12 @@ from schemas.store import (
     GetQuery,
     ListQuery,
     LookupAnswer,
+    LookupManyReply,
     LookupQuery,
     Primitive,
     PrimitiveList,
+    PutManyQuery,
+    PutManyReply,
 )
 
 
@@ -144,7 +148,7 @@ class JobHandle:
 
 
 class StoreClient:
-    """The primitive store: get, list, delete, lookup."""
+    """The primitive store: get, list, delete, lookup, and batches of puts and lookups."""
 
     def __init__(self, client: Client) -> None:
         self.client = client
@@ -165,6 +169,20 @@ class StoreClient:
     def lookup(self, query: LookupQuery | dict[str, Any]) -> LookupAnswer:
         q = LOOKUP_QUERY.validate_python(query) if isinstance(query, dict) else query
         return self.client._request(self.client.keys.store("lookup"), q, LOOKUP_ANSWER)
+
+    def put_many(self, primitives: Sequence[Primitive]) -> PutManyReply:
+        """Store up to `MAX_BATCH` primitives in one transaction: all, or none and the `Error`
+        (raised) names the field. The secure profile lets only the orchestrator write."""
+        return self.client._request(self.client.keys.store("put_many"),
+                                    PutManyQuery(primitives=list(primitives)), PutManyReply)
+
+    def lookup_many(self, queries: Sequence[LookupQuery | dict[str, Any]]
+                    ) -> list[LookupAnswer | Error]:
+        """Up to `MAX_BATCH` lookups in one round trip: per query, in order, its answer or its
+        own `Error` (dicts go unvalidated, so the store names a bad one's field)."""
+        raw = [q if isinstance(q, dict) else q.model_dump(mode="json") for q in queries]
+        return request(self.client.session, self.client.keys.store("lookup_many"),
+                       {"queries": raw}, LookupManyReply, self.client.timeout).answers
 
 
 class Client:
@@ -197,15 +215,20 @@ class Client:
                 spec = JOB_SPEC.validate_python(spec)
             except ValueError as exc:
                 raise DexlabError(decode_error(exc)) from None
-        reply = request(self.session, self.keys.submit, spec, SubmitReply, self.timeout)
+        route = uuid.uuid4().hex  # picks the orchestrator shard that takes the job
+        reply = request(self.session, f"{self.keys.submit}?route={route}", spec, SubmitReply,
+                        self.timeout)
         return JobHandle(self, reply.job_id)
 
     def job(self, job_id: str) -> JobHandle:
         return JobHandle(self, job_id)
 
     def jobs(self, state: JobState | None = None, limit: int = 100) -> list[JobStatus]:
-        return self._request(self.keys.jobs_list, JobsQuery(state=state, limit=limit),
-                             JobsList).jobs
+        """The newest `limit` jobs (in `state`), merged from every orchestrator shard."""
+        lists = request_all(self.session, self.keys.jobs_list,
+                            JobsQuery(state=state, limit=limit), JobsList, self.timeout)
+        jobs = [j for lst in lists for j in lst.jobs]
+        return sorted(jobs, key=lambda j: j.created_at, reverse=True)[:limit]
 
     def send_raw(self, key: str, payload: bytes, timeout: float | None = None) -> bytes:
         """Send arbitrary bytes to a queryable (for tools and tests of the error path)."""

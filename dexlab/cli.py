@@ -52,9 +52,10 @@ def cmd_up(args: argparse.Namespace) -> None:
 
     n = args.workers or os.cpu_count() or 1
     stack = Stack(data_dir=args.data, endpoint=args.listen, workers=n, prefix=args.prefix,
-                  router_in_process=False, config_file=args.config)
-    print(f"starting router on {args.listen}, orchestrator, store, recorder, {n} workers "
-          f"(data in {args.data})", flush=True)
+                  router_in_process=False, config_file=args.config,
+                  orchestrators=args.orchestrators)
+    print(f"starting router on {args.listen}, {args.orchestrators} orchestrator shard(s), "
+          f"store, recorder, {n} workers (data in {args.data})", flush=True)
     try:
         stack.start()
         print("dexlab is up; Ctrl-C stops everything", flush=True)
@@ -72,8 +73,9 @@ def cmd_service(args: argparse.Namespace) -> None:
         router_main(args.listen, args.config)
     elif name == "orchestrator":
         from orchestrator.service import main as orch_main
+        from orchestrator.shards import Shard
 
-        orch_main(_endpoints(args), args.data, args.prefix, args.config)
+        orch_main(_endpoints(args), args.data, args.prefix, args.config, Shard.parse(args.shard))
     elif name == "store":
         from services.store.service import main as store_main
 
@@ -81,7 +83,7 @@ def cmd_service(args: argparse.Namespace) -> None:
     elif name == "recorder":
         from services.recorder import main as rec_main
 
-        rec_main(_endpoints(args), args.data, args.prefix, args.config)
+        rec_main(_endpoints(args), args.data, args.prefix, args.config, args.max_open)
     elif name == "worker":
         from workers.runtime import main as worker_main
 
@@ -148,9 +150,12 @@ def cmd_store(args: argparse.Namespace) -> None:
 
 
 def cmd_record(args: argparse.Namespace) -> None:
-    from services.recorder import summarize
+    from services.recorder import segments, summarize_job
 
-    _print(summarize(args.file))
+    paths = segments(args.target, args.data / "records")
+    if not paths:
+        sys.exit(f"error: no recording of {args.target}")
+    _print(summarize_job(paths))
 
 
 def cmd_schemas(args: argparse.Namespace) -> None:
@@ -188,6 +193,13 @@ def cmd_demo(args: argparse.Namespace) -> None:
     print(f"report: {report}")
 
 
+def cmd_bench(args: argparse.Namespace) -> None:
+    from dexlab.bench import dispatch
+
+    dispatch([int(n) for n in args.workers.split(",")], args.trials, args.shards, args.port,
+             args.json)
+
+
 def cmd_reproduce(args: argparse.Namespace) -> None:
     import importlib
 
@@ -209,6 +221,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, default=Path("dexlab-data"))
     p.add_argument("--prefix", default=DEFAULT_PREFIX)
     p.add_argument("--config", type=Path, default=None)
+    p.add_argument("--orchestrators", type=int, default=1, metavar="N",
+                   help="orchestrator shards, each owning the jobs whose ids hash to it")
     p.set_defaults(fn=cmd_up)
 
     p = sub.add_parser("router", help="run the zenoh router alone")
@@ -219,6 +233,12 @@ def parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=f"run the {name} alone")
         _connect_args(p, data=True)
         p.set_defaults(fn=cmd_service)
+        if name == "orchestrator":
+            p.add_argument("--shard", default="0/1", metavar="I/N",
+                           help="this process is shard I of N (each has its own SQLite file)")
+        if name == "recorder":
+            p.add_argument("--max-open", type=int, default=256, help="MCAP files open at once; "
+                           "the least recently written is finished first")
     p = sub.add_parser("worker", help="run one worker")
     _connect_args(p)
     p.add_argument("--kinds", default=None, help="comma-separated trial kinds (default: all)")
@@ -253,7 +273,9 @@ def parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("record", help="inspect MCAP recordings")
     p.add_argument("op", choices=["show"])
-    p.add_argument("file", type=Path)
+    p.add_argument("target", help="a job id or one of its MCAP files: shows all its segments")
+    p.add_argument("--data", type=Path, default=Path("dexlab-data"),
+                   help="state directory (where a job id's records are)")
     p.set_defaults(fn=cmd_record)
     p = sub.add_parser("schemas", help="write the JSON Schema of every wire model")
     p.add_argument("dir", type=Path)
@@ -273,6 +295,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("runs"))
     p.add_argument("--port", type=int, default=7447)
     p.set_defaults(fn=cmd_demo)
+    p = sub.add_parser("bench", help="measure the platform (dispatch: what one orchestrator feeds)")
+    p.add_argument("what", choices=["dispatch"])
+    p.add_argument("--workers", default="1,2,4,8", help="null worker counts, comma-separated")
+    p.add_argument("--trials", type=int, default=20000, help="counted trials per run")
+    p.add_argument("--shards", type=int, default=1, help="orchestrator shards")
+    p.add_argument("--port", type=int, default=7620)
+    p.add_argument("--json", action="store_true", help="end with one JSON line of the summary")
+    p.set_defaults(fn=cmd_bench)
     p = sub.add_parser("reproduce", help="reproduce a paper's experiments in simulation")
     p.add_argument("paper", choices=["fuentes", "solak", "novelty"])
     p.add_argument("--quick", action="store_true", help="fewer repetitions (minutes)")

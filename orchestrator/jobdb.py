@@ -35,6 +35,9 @@ CREATE TABLE IF NOT EXISTS outbox (
 CREATE TABLE IF NOT EXISTS checkpoint_parts (
     job_id TEXT NOT NULL, idx INTEGER NOT NULL, state TEXT NOT NULL,
     PRIMARY KEY (job_id, idx));
+CREATE TABLE IF NOT EXISTS checkpoint_logs (
+    job_id TEXT NOT NULL, idx INTEGER NOT NULL, pos INTEGER NOT NULL, value TEXT NOT NULL,
+    PRIMARY KEY (job_id, idx, pos));
 """
 
 
@@ -153,28 +156,57 @@ class JobDB:
                       "VALUES (?,?,?)",
                       [(job_id, i, json.dumps(v)) for i, v in parts.items()])
 
+    def append_logs(self, c: sqlite3.Connection, job_id: str, logs: dict[int, list[Any]],
+                    full: bool) -> None:
+        """Append values to parts' logs (their histories, one row a value, so a part's row
+        keeps a constant size); `full` replaces every log of the job."""
+        if full:
+            c.execute("DELETE FROM checkpoint_logs WHERE job_id=?", (job_id,))
+            base: dict[int, int] = {}
+        else:
+            base = dict(c.execute("SELECT idx, COALESCE(MAX(pos) + 1, 0) FROM checkpoint_logs "
+                                  "WHERE job_id=? GROUP BY idx", (job_id,)).fetchall())
+        c.executemany("INSERT INTO checkpoint_logs (job_id, idx, pos, value) VALUES (?,?,?,?)",
+                      [(job_id, i, base.get(i, 0) + k, json.dumps(v))
+                       for i, values in logs.items() for k, v in enumerate(values)])
+
     def checkpoint(self, row: JobRow) -> dict[str, Any]:
         """A job's whole checkpoint: its row's state with the stored parts, in order, under
-        ``"parts"`` when it has any."""
+        ``"parts"`` when it has any, each with its log under ``"log"``."""
         with self._lock:
             rows = self._conn.execute(
-                "SELECT state FROM checkpoint_parts WHERE job_id=? ORDER BY idx",
+                "SELECT idx, state FROM checkpoint_parts WHERE job_id=? ORDER BY idx",
+                (row.id,)).fetchall()
+            logs = self._conn.execute(
+                "SELECT idx, value FROM checkpoint_logs WHERE job_id=? ORDER BY idx, pos",
                 (row.id,)).fetchall()
         state = dict(row.checkpoint or {})
         if rows:
-            state["parts"] = [json.loads(r[0]) for r in rows]
+            by_part: dict[int, list[Any]] = {}
+            for i, v in logs:
+                by_part.setdefault(i, []).append(json.loads(v))
+            state["parts"] = [{**json.loads(s), **({"log": by_part[i]} if i in by_part else {})}
+                              for i, s in rows]
         return state
 
     # trials -----------------------------------------------------------------------------
-    def insert_trial(self, c: sqlite3.Connection, job_id: str, trial_id: str, kind: str,
-                     request: str, seq: int) -> None:
-        c.execute("INSERT INTO trials (job_id, trial_id, kind, request, state, seq) "
-                  "VALUES (?,?,?,?,'pending',?)", (job_id, trial_id, kind, request, seq))
+    def insert_trials(self, c: sqlite3.Connection,
+                      rows: list[tuple[str, str, str, str, int]]) -> None:
+        """New pending trials: `(job_id, trial_id, kind, request JSON, seq)` each."""
+        c.executemany("INSERT INTO trials (job_id, trial_id, kind, request, state, seq) "
+                      "VALUES (?,?,?,?,'pending',?)", rows)
 
-    def set_trial(self, c: sqlite3.Connection, job_id: str, trial_id: str, **fields: Any) -> None:
-        cols = ", ".join(f"{k}=?" for k in fields)
-        c.execute(f"UPDATE trials SET {cols} WHERE job_id=? AND trial_id=?",
-                  (*fields.values(), job_id, trial_id))
+    def conclude_trials(self, c: sqlite3.Connection,
+                        rows: list[tuple[str, str | None, str | None, str, str]]) -> None:
+        """Concluded trials: `(state, worker_id, error, job_id, trial_id)` each."""
+        c.executemany("UPDATE trials SET state=?, worker_id=?, error=? "
+                      "WHERE job_id=? AND trial_id=?", rows)
+
+    def record_leases(self, c: sqlite3.Connection, rows: list[tuple[int, str, str, str]]) -> None:
+        """Lease attempts granted: `(attempt, worker_id, job_id, trial_id)` each (a restart
+        then numbers the next attempt after them)."""
+        c.executemany("UPDATE trials SET attempts=MAX(attempts, ?), worker_id=? "
+                      "WHERE job_id=? AND trial_id=?", rows)
 
     def trials(self, job_id: str, state: str | None = None) -> list[TrialRow]:
         with self._lock:

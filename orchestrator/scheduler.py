@@ -1,14 +1,19 @@
 """In-memory lease bookkeeping: queues of pending trials per job, leases with deadlines.
 
-Fair sharing: a lease goes to the job with the fewest trials out on lease right now (ties to
-the job served longest ago), so several jobs progress together whatever their sizes.
+Fair sharing: each trial of a lease batch goes to the job with the fewest trials out on lease
+right now (ties to the job served longest ago), so several jobs progress together whatever
+their sizes. Thread-safe behind its own short lock: the lease path (zenoh query threads) and
+the result path (the job driver) never wait on each other's longer work.
 """
 
 from __future__ import annotations
 
+import heapq
+import threading
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
+
+TrialKey = tuple[str, str]  # (job_id, trial_id)
 
 
 @dataclass
@@ -21,103 +26,167 @@ class LeaseInfo:
 
 
 @dataclass
+class Grant:
+    """One trial leased by `lease`: what the lease reply and the attempt record need."""
+
+    job_id: str
+    trial_id: str
+    attempt: int
+    deadline: float
+    body: str  # the request's JSON, serialised once when the learner asked for it
+
+
+@dataclass
+class _Trial:
+    kind: str
+    body: str
+    attempts: int = 0
+    revoked: bool = False  # its last lease expired or its worker died
+
+
+@dataclass
 class _JobQueue:
-    pending: deque[tuple[str, str]] = field(default_factory=deque)  # (trial_id, kind)
+    lease_s: float
+    pending: dict[str, deque[str]] = field(default_factory=dict)  # kind -> trial ids
+    trials: dict[str, _Trial] = field(default_factory=dict)  # every open trial of the job
     leased: int = 0
     last_served: int = 0
 
-
-TrialKey = tuple[str, str]  # (job_id, trial_id)
+    def pending_count(self, kinds: set[str] | None = None) -> int:
+        return sum(len(q) for k, q in self.pending.items() if kinds is None or k in kinds)
 
 
 class Scheduler:
-    """Pending queues and leases; the orchestrator service calls it under its lock."""
+    """Pending queues, open trials and leases of every active job."""
 
     def __init__(self) -> None:
         self._jobs: dict[str, _JobQueue] = {}
         self._leases: dict[TrialKey, LeaseInfo] = {}
-        self._kinds: dict[TrialKey, str] = {}
+        self._granted: list[tuple[str, str, int, str]] = []
         self._tick = 0
+        self._lock = threading.Lock()
 
-    def add(self, job_id: str, trial_id: str, kind: str, front: bool = False) -> None:
-        """Queue a trial (front: a re-issue goes before new work)."""
-        q = self._jobs.setdefault(job_id, _JobQueue())
-        self._kinds[(job_id, trial_id)] = kind
-        (q.pending.appendleft if front else q.pending.append)((trial_id, kind))
+    def add_job(self, job_id: str, lease_s: float) -> None:
+        """Make a job known (its trials are leased for `lease_s` seconds each)."""
+        with self._lock:
+            self._jobs.setdefault(job_id, _JobQueue(lease_s))
+
+    def add(self, job_id: str, trials: list[tuple[str, str, str]],
+            attempts: dict[str, int] | None = None) -> None:
+        """Queue `(trial_id, kind, request JSON)` trials of a job, with their earlier attempts
+        (a resumed job's); the job must be known."""
+        with self._lock:
+            q = self._jobs[job_id]
+            for trial_id, kind, body in trials:
+                q.trials[trial_id] = _Trial(kind, body, (attempts or {}).get(trial_id, 0))
+                q.pending.setdefault(kind, deque()).append(trial_id)
 
     def remove_job(self, job_id: str) -> None:
-        """Forget a finished or cancelled job: its queue and its leases."""
-        self._jobs.pop(job_id, None)
-        for key in [k for k in self._leases if k[0] == job_id]:
-            del self._leases[key]
-        for key in [k for k in self._kinds if k[0] == job_id]:
-            del self._kinds[key]
+        """Forget a finished or cancelled job: its queue, its trials and its leases."""
+        with self._lock:
+            q = self._jobs.pop(job_id, None)
+            if q is None:
+                return
+            for trial_id in q.trials:
+                self._leases.pop((job_id, trial_id), None)
 
-    def lease(self, worker_id: str, kinds: set[str], now: float,
-              lease_s: Callable[[str], float] = lambda job_id: 30.0,
-              attempts: Callable[[TrialKey], int] = lambda key: 0) -> TrialKey | None:
-        """Hand the next trial of one of `kinds` to `worker_id`, fairly across jobs.
+    def lease(self, worker_id: str, kinds: set[str], n: int, now: float) -> list[Grant]:
+        """Hand up to `n` trials of `kinds` to `worker_id`, fairly across jobs."""
+        grants: list[Grant] = []
+        with self._lock:
+            ranked = [(q.leased, q.last_served, job_id) for job_id, q in self._jobs.items()
+                      if q.pending_count(kinds)]
+            heapq.heapify(ranked)
+            while ranked and len(grants) < n:
+                _, _, job_id = heapq.heappop(ranked)
+                q = self._jobs[job_id]
+                kind = next(k for k, ids in q.pending.items() if ids and k in kinds)
+                trial_id = q.pending[kind].popleft()
+                t = q.trials[trial_id]
+                t.attempts += 1
+                t.revoked = False
+                info = LeaseInfo(worker_id, now + q.lease_s, t.attempts)
+                self._leases[(job_id, trial_id)] = info
+                q.leased += 1
+                self._tick += 1
+                q.last_served = self._tick
+                grants.append(Grant(job_id, trial_id, t.attempts, info.deadline, t.body))
+                self._granted.append((job_id, trial_id, t.attempts, worker_id))
+                if q.pending_count(kinds):
+                    heapq.heappush(ranked, (q.leased, q.last_served, job_id))
+        return grants
 
-        `lease_s(job_id)` is the job's lease length, `attempts(key)` the trial's leases so far.
-        """
-        best: tuple[int, int, str] | None = None
-        for job_id, q in self._jobs.items():
-            if any(kind in kinds for _, kind in q.pending):
-                rank = (q.leased, q.last_served, job_id)
-                if best is None or rank < best:
-                    best = rank
-        if best is None:
-            return None
-        job_id = best[2]
-        q = self._jobs[job_id]
-        i = next(i for i, (_, kind) in enumerate(q.pending) if kind in kinds)
-        trial_id = q.pending[i][0]
-        del q.pending[i]
-        key = (job_id, trial_id)
-        attempt = attempts(key) + 1
-        self._leases[key] = LeaseInfo(worker_id, now + lease_s(job_id), attempt)
-        q.leased += 1
-        self._tick += 1
-        q.last_served = self._tick
-        return key
+    @property
+    def granted_unrecorded(self) -> int:
+        """Leases granted since the last `take_granted`."""
+        return len(self._granted)
 
-    def holder(self, key: TrialKey) -> LeaseInfo | None:
-        return self._leases.get(key)
+    def take_granted(self) -> list[tuple[str, str, int, str]]:
+        """`(job, trial, attempt, worker)` of the leases granted since the last call, for the
+        driver to persist with its next commit (a restart then knows every attempt number)."""
+        with self._lock:
+            out, self._granted = self._granted, []
+        return out
 
-    def complete(self, key: TrialKey) -> None:
-        """The trial's result was accepted: end its lease."""
-        if self._leases.pop(key, None) is not None and key[0] in self._jobs:
-            self._jobs[key[0]].leased -= 1
-        self._kinds.pop(key, None)
+    def accept(self, job_id: str, trial_id: str, worker_id: str, attempt: int) -> str | None:
+        """The trial's kind if a result counts: its trial is open and it comes from the live
+        lease (or, with no lease known, e.g. after a restart, from the last attempt, not
+        revoked); else None. An accepted trial is closed, so a duplicate is refused."""
+        with self._lock:
+            q = self._jobs.get(job_id)
+            t = q.trials.get(trial_id) if q else None
+            if q is None or t is None:
+                return None  # unknown, finished or counted already
+            holder = self._leases.get((job_id, trial_id))
+            if holder is not None:
+                if holder.worker_id != worker_id or holder.attempt != attempt:
+                    return None  # a revoked lease's late result
+                del self._leases[(job_id, trial_id)]
+                q.leased -= 1
+            elif attempt != t.attempts or t.revoked:
+                return None
+            else:
+                q.pending[t.kind].remove(trial_id)
+            del q.trials[trial_id]
+            return t.kind
 
-    def _requeue(self, key: TrialKey) -> None:
+    def close(self, job_id: str, trial_id: str) -> None:
+        """End a trial without a result (it failed its every lease): drop it and its lease."""
+        with self._lock:
+            q = self._jobs.get(job_id)
+            if q is None or q.trials.pop(trial_id, None) is None:
+                return
+            if self._leases.pop((job_id, trial_id), None) is not None:
+                q.leased -= 1
+
+    def _requeue(self, key: TrialKey) -> int:
         del self._leases[key]
-        q = self._jobs.get(key[0])
-        if q is not None:
-            q.leased -= 1
-            q.pending.appendleft((key[1], self._kinds[key]))
+        q = self._jobs[key[0]]
+        q.leased -= 1
+        t = q.trials[key[1]]
+        t.revoked = True
+        q.pending[t.kind].appendleft(key[1])  # a re-issue goes before new work
+        return t.attempts
 
-    def expire(self, now: float) -> list[TrialKey]:
-        """Re-queue every lease past its deadline; returns their keys."""
-        late = [k for k, info in self._leases.items() if info.deadline < now]
-        for key in late:
-            self._requeue(key)
-        return late
+    def expire(self, now: float) -> list[tuple[str, str, int]]:
+        """Re-queue every lease past its deadline; returns `(job, trial, attempts so far)`."""
+        with self._lock:
+            late = [k for k, info in self._leases.items() if info.deadline < now]
+            return [(*k, self._requeue(k)) for k in late]
 
-    def release_worker(self, worker_id: str) -> list[TrialKey]:
-        """Re-queue every lease a (dead) worker held."""
-        held = [k for k, info in self._leases.items() if info.worker_id == worker_id]
-        for key in held:
-            self._requeue(key)
-        return held
+    def release_worker(self, worker_id: str) -> list[tuple[str, str, int]]:
+        """Re-queue every lease a (dead) worker held; returns `(job, trial, attempts)`."""
+        with self._lock:
+            held = [k for k, info in self._leases.items() if info.worker_id == worker_id]
+            return [(*k, self._requeue(k)) for k in held]
 
-    def pending(self, job_id: str) -> int:
-        q = self._jobs.get(job_id)
-        return len(q.pending) if q else 0
+    def open_trials(self, job_id: str) -> int:
+        """Trials of the job asked for and not yet concluded (queued or on lease)."""
+        with self._lock:
+            q = self._jobs.get(job_id)
+            return len(q.trials) if q else 0
 
-    def leased(self, job_id: str) -> int:
-        q = self._jobs.get(job_id)
-        return q.leased if q else 0
-
-    def queued_total(self) -> int:
-        return sum(len(q.pending) for q in self._jobs.values())
+    def queued_total(self, kinds: set[str] | None = None) -> int:
+        """Trials waiting for a lease, over every job (of `kinds`, if given)."""
+        with self._lock:
+            return sum(q.pending_count(kinds) for q in self._jobs.values())

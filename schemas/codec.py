@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 from typing import Any, TypeVar
 
 from pydantic import BaseModel, TypeAdapter, ValidationError
@@ -44,14 +45,38 @@ def _adapter(target: type[T]) -> TypeAdapter[T]:
     return TypeAdapter(target)
 
 
+_BIG_EXPONENT = re.compile(rb"[eE]\+?\d{3}")
+"""An exponent of 3+ digits: the only finite-looking token that can parse to infinity."""
+
+
+def _suspect(payload: bytes) -> bool:
+    """Whether the payload may hold a non-finite number (NaN, Infinity, 1e999); substring
+    tests first, as they are several times faster than one regex alternation."""
+    return b"NaN" in payload or b"Infinity" in payload or bool(_BIG_EXPONENT.search(payload))
+
+
 def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
            max_bytes: int = MAX_PAYLOAD_BYTES) -> T:
-    """Validate `payload` (JSON) as `target`, or raise `WireError` with a precise `Error`."""
+    """Validate `payload` (JSON) as `target`, or raise `WireError` with a precise `Error`.
+
+    A payload with no token that could be a non-finite number goes straight to pydantic's JSON
+    validator (the hot path: trial batches); any other is parsed first and searched for NaN and
+    infinities, so the error names the field that holds one.
+    """
     if payload is None or len(payload) == 0:
         raise WireError(Error(code=ErrorCode.BAD_JSON, message="empty payload: send a JSON object"))
     if len(payload) > max_bytes:
         raise WireError(Error(code=ErrorCode.TOO_LARGE,
                               message=f"payload of {len(payload)} bytes exceeds {max_bytes} bytes"))
+    adapter = target if isinstance(target, TypeAdapter) else _adapter(target)
+    if not _suspect(payload):
+        try:
+            return adapter.validate_json(payload)
+        except ValidationError as exc:
+            if not any(e["type"] == "json_invalid" for e in exc.errors()):
+                raise WireError(Error.from_validation(exc)) from None
+        except (ValueError, TypeError, RecursionError) as exc:
+            raise WireError(Error(code=ErrorCode.INVALID, message=str(exc)[:500])) from None
     try:
         data = json.loads(payload)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -63,7 +88,6 @@ def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
     if bad is not None:
         raise WireError(Error(code=ErrorCode.INVALID, field=bad,
                               message=f"{bad}: must be a finite number (got NaN or infinity)"))
-    adapter = target if isinstance(target, TypeAdapter) else _adapter(target)
     try:
         return adapter.validate_python(data)
     except ValidationError as exc:

@@ -11,9 +11,10 @@ from schemas.base import Wire
 from schemas.dmp import DmpDemonstrateJob, DmpReproduceJob
 from schemas.es import EsPrimitiveJob, EsTableJob
 from schemas.novelty import NoveltyExploreJob, SomCalibrateJob
+from schemas.null import NullJob
 
 JobSpec = Annotated[EsPrimitiveJob | EsTableJob | SomCalibrateJob | NoveltyExploreJob
-                    | DmpDemonstrateJob | DmpReproduceJob,
+                    | DmpDemonstrateJob | DmpReproduceJob | NullJob,
                     Field(discriminator="kind")]
 """Every job kind; a new kind is one more member here and one learner in orchestrator/."""
 

@@ -44,19 +44,21 @@ class Keys:
     def lease(self) -> str:
         return self._k("trials", "lease")
 
-    def trial_request(self, job_id: str, trial_id: str) -> str:
-        return self._k("trials", job_id, trial_id, "request")
+    def trial_requests(self, job_id: str) -> str:
+        """Where the orchestrator announces a job's new trials (`IssuedTrials`)."""
+        return self._k("trials", job_id, "requests")
 
-    def trial_result(self, job_id: str, trial_id: str) -> str:
-        return self._k("trials", job_id, trial_id, "result")
+    def trial_results(self, job_id: str) -> str:
+        """Where workers put a job's outcomes in batches (`TrialOutcomes`)."""
+        return self._k("trials", job_id, "results")
 
     @property
     def all_trial_requests(self) -> str:
-        return self._k("trials", "*", "*", "request")
+        return self._k("trials", "*", "requests")
 
     @property
     def all_trial_results(self) -> str:
-        return self._k("trials", "*", "*", "result")
+        return self._k("trials", "*", "results")
 
     # workers (liveliness)
     def worker(self, worker_id: str) -> str:

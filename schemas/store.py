@@ -7,7 +7,9 @@ from typing import Annotated, Any
 from pydantic import Field, TypeAdapter
 
 from schemas.base import Wire
+from schemas.codec import MAX_PAYLOAD_BYTES
 from schemas.dmp import DmpPrimitiveData, DmpRolloutAnswer, DmpRolloutQuery
+from schemas.errors import Error
 from schemas.es import (
     EsCombineAnswer,
     EsCombineQuery,
@@ -38,6 +40,11 @@ LookupAnswer = Annotated[EsLookupAnswer | EsCombineAnswer | ShapeMatchAnswer
 PRIMITIVE_DATA = TypeAdapter(PrimitiveData)
 LOOKUP_QUERY = TypeAdapter(LookupQuery)
 LOOKUP_ANSWER = TypeAdapter(LookupAnswer)
+
+MAX_BATCH = 1000
+"""The most primitives one `store/put_many`, or queries one `store/lookup_many`, may carry."""
+MAX_BATCH_BYTES = 16 * MAX_PAYLOAD_BYTES
+"""A batch's payload limit: a full batch of ES primitives is about 1 MiB, so it gets 16."""
 
 
 class Provenance(Wire):
@@ -90,3 +97,28 @@ class DeleteQuery(Wire):
 class DeleteReply(Wire):
     id: str
     deleted: bool
+
+
+class PutManyQuery(Wire):
+    """Store many primitives in one request and one transaction: all of them, or none."""
+
+    primitives: list[Primitive] = Field(min_length=1, max_length=MAX_BATCH)
+
+
+class PutManyReply(Wire):
+    """The ids stored, in the query's order, and whether each was new."""
+
+    ids: list[str]
+    created: list[bool]
+
+
+class LookupManyQuery(Wire):
+    """Many lookups in one round trip; each is answered (or refused) on its own."""
+
+    queries: list[LookupQuery] = Field(min_length=1, max_length=MAX_BATCH)
+
+
+class LookupManyReply(Wire):
+    """One answer per query, in order: its `LookupAnswer`, or the `Error` that query got."""
+
+    answers: list[LookupAnswer | Error]

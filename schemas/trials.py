@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import Field, TypeAdapter
+from pydantic import Field, TypeAdapter, model_validator
 
 from schemas.base import Finite, Wire
 from schemas.dmp import DmpDemoRequest, DmpDemoResult, DmpExecRequest, DmpExecResult
@@ -15,12 +15,13 @@ from schemas.novelty import (
     SomBabbleRequest,
     SomBabbleResult,
 )
+from schemas.null import NullTrialRequest, NullTrialResult
 
 TrialRequest = Annotated[EsTrialRequest | SomBabbleRequest | NoveltyPushRequest
-                         | DmpDemoRequest | DmpExecRequest,
+                         | DmpDemoRequest | DmpExecRequest | NullTrialRequest,
                          Field(discriminator="kind")]
 TrialResult = Annotated[EsTrialResult | SomBabbleResult | NoveltyPushResult
-                        | DmpDemoResult | DmpExecResult,
+                        | DmpDemoResult | DmpExecResult | NullTrialResult,
                         Field(discriminator="kind")]
 
 TRIAL_REQUEST = TypeAdapter(TrialRequest)
@@ -33,13 +34,20 @@ def trial_kinds() -> list[str]:
     return [m.model_fields["kind"].default for m in members]
 
 
+MAX_BATCH = 1024
+"""The most trials one lease reply, result batch or request batch carries."""
+
+
 class LeaseRequest(Wire):
-    """A worker asking `trials/lease` for one trial of the kinds it runs."""
+    """A worker asking `trials/lease` for up to `max_trials` trials of the kinds it runs."""
 
     worker_id: str = Field(min_length=1, max_length=128)
     kinds: list[str] = Field(min_length=1, max_length=32)
     wait_s: Finite = Field(0.0, ge=0, le=30, description="Long-poll: hold the query this long "
                            "for work to appear instead of answering 'none' at once.")
+    max_trials: int = Field(1, ge=1, le=MAX_BATCH, description="Credit: how many trials the "
+                            "worker can take now (its free queue depth); the reply holds at "
+                            "most this many leases from each orchestrator shard.")
 
 
 class Lease(Wire):
@@ -53,14 +61,14 @@ class Lease(Wire):
 
 
 class LeaseReply(Wire):
-    """A lease, or none and how long to wait before asking again."""
+    """Leases (none: nothing to do, and how long to wait before asking again)."""
 
-    lease: Lease | None = None
+    leases: list[Lease] = Field(default_factory=list, max_length=MAX_BATCH)
     retry_after_s: Finite = 0.0
 
 
 class TrialOutcome(Wire):
-    """What a worker puts on `trials/{job}/{trial}/result`: a result or the reason it failed."""
+    """One trial's result or the reason it failed, from the worker that held its lease."""
 
     job_id: str
     trial_id: str
@@ -68,3 +76,32 @@ class TrialOutcome(Wire):
     attempt: int = 1
     result: TrialResult | None = None
     error: str | None = Field(None, max_length=4000)
+
+
+class TrialOutcomes(Wire):
+    """What a worker puts on `trials/{job}/results`: a batch of one job's outcomes."""
+
+    job_id: str = Field(min_length=1, max_length=128)
+    outcomes: list[TrialOutcome] = Field(min_length=1, max_length=MAX_BATCH)
+
+    @model_validator(mode="after")
+    def _one_job(self) -> TrialOutcomes:
+        if any(o.job_id != self.job_id for o in self.outcomes):
+            raise ValueError("outcomes: every outcome must belong to the batch's job_id")
+        return self
+
+
+class IssuedTrial(Wire):
+    """A trial a learner asked for: its id, its place in the job and its request."""
+
+    trial_id: str
+    seq: int
+    request: TrialRequest
+
+
+class IssuedTrials(Wire):
+    """What the orchestrator publishes on `trials/{job}/requests` when a learner asks (the
+    recorder's view of the requests: a lease travels as a query reply it cannot see)."""
+
+    job_id: str
+    trials: list[IssuedTrial] = Field(min_length=1, max_length=100_000)

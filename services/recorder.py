@@ -1,75 +1,386 @@
-"""The recorder: every trial request, trial result and job event, one MCAP file per job.
+"""The recorder: each announced job's trial requests, trial results and events, in MCAP files.
 
-Channels carry JSON with our pydantic models' JSON Schemas as channel schemas, so Foxglove
-shows them. Files are chunked small and flushed as they grow so a crash keeps most of the
-record; a job's file is finished when the job ends (FACTS.md: unfinished files need
-`NonSeekingReader`).
+Zenoh's threads only enqueue samples; one writer thread validates each batch once and writes one
+message per trial, as JSON with our models' JSON Schemas as channel schemas (Foxglove shows them).
+A job id is recorded only once the orchestrator confirms it (a verifier thread asks `jobs/{id}`),
+so forged ids open nothing. At most `max_open` files are open: an idle or least recently used one
+is finished and the job's next message starts `<job>.partN.mcap`. Open files are flushed every
+`flush_s` so a crash keeps most of the record (FACTS.md: unfinished files need `NonSeekingReader`).
 """
 
 from __future__ import annotations
 
+import glob
+import heapq
 import json
 import logging
-import resource
+import queue
+import re
 import threading
 import time
 import uuid
-from collections import OrderedDict
-from dataclasses import dataclass
+from collections import OrderedDict, deque
+from collections.abc import Callable
+from contextlib import suppress
+from dataclasses import dataclass, field
+from enum import Enum
+from functools import cache
 from pathlib import Path
 from typing import IO, Any
 
 import zenoh
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
+from pydantic import BaseModel
 
+from bus import BusTimeout, DexlabError, open_service_session, request, wait_for_signal
 from schemas.codec import WireError, decode
+from schemas.errors import Error, ErrorCode
 from schemas.export import json_schema
-from schemas.jobs import JobEvent
+from schemas.jobs import JobEvent, JobStatus
 from schemas.keys import Keys
-from schemas.trials import TRIAL_REQUEST, TrialOutcome
+from schemas.trials import IssuedTrial, IssuedTrials, TrialOutcome, TrialOutcomes
 
 log = logging.getLogger(__name__)
 
-CHANNELS: dict[str, tuple[str, Any]] = {
-    "request": ("/trials/request", TRIAL_REQUEST),
+CHANNELS: dict[str, tuple[str, type[BaseModel]]] = {
+    "request": ("/trials/request", IssuedTrial),
     "result": ("/trials/result", TrialOutcome),
     "event": ("/job/events", JobEvent),
 }
-"""Channel topic and wire model for each kind of message the recorder keeps."""
+"""Channel topic and model of each MCAP message: one per trial, or one per event."""
 
-MAX_CLOSED = 100_000
-"""Finished jobs remembered so that their stragglers are dropped, not started anew."""
+BATCHES: dict[str, type[BaseModel]] = {
+    "request": IssuedTrials, "result": TrialOutcomes, "event": JobEvent}
+"""What each subscription carries on the bus: a batch of one job's trials, or one event."""
+
+MAX_JOB_ID = 128
+"""Longer ids are refused before anything is asked: nothing legitimate is that long."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Every bound on what the recorder holds in memory, and how it asks about new job ids."""
+
+    queue_samples: int = 8192
+    """Samples received and not yet taken by the writer thread; more are dropped."""
+    queue_bytes: int = 64 << 20
+    """The same bound in payload bytes."""
+    verifying: int = 256
+    """Job ids being asked about at once; samples of further new ids are dropped."""
+    held_bytes_per_job: int = 4 << 20
+    """Messages held for one job id while the orchestrator is asked about it."""
+    held_bytes: int = 32 << 20
+    """Messages held for all job ids being asked about."""
+    unknown_ids: int = 10_000
+    """Ids the orchestrator said it does not know (newest kept): their samples drop unread."""
+    known_ids: int = 100_000
+    """Ids the orchestrator confirmed (the latest kept); a forgotten one is asked again."""
+    closed_ids: int = 100_000
+    """Jobs finished `final_grace_s` after their final event (newest kept): their stragglers
+    are dropped."""
+    final_grace_s: float = 1.0
+    """Messages still recorded after a job's final event: zenoh runs the callbacks of different
+    subscriptions on different threads, so a job's last results may come after its `done`."""
+    verify_timeout_s: float = 2.0
+    """How long one question to the orchestrator waits."""
+    verify_tries: int = 3
+    """Questions about one id before its held messages are dropped unconfirmed."""
+    retry_s: float = 0.5
+    """Wait before the second question; it doubles for each further one."""
+    flush_s: float = 1.0
+    """Every open file's chunk in progress is written out this often (the crash-loss window)."""
+
+
+class Verdict(Enum):
+    """What the orchestrator said about a job id."""
+
+    KNOWN = "known"
+    UNKNOWN = "unknown"
+    UNANSWERED = "unanswered"
+
+
+_NOT_A_JOB = (ErrorCode.NOT_FOUND, ErrorCode.INVALID)
+"""Error replies that mean "no such job"."""
+
+
+@dataclass(frozen=True)
+class Stats:
+    """Counters of a running recorder (samples are zenoh messages, messages are MCAP ones)."""
+
+    received: int
+    queue_full: int
+    processed: int
+    malformed: int
+    unannounced: int
+    written: int
+
+
+@dataclass(slots=True)
+class _Batch:
+    """One validated sample, cut into one MCAP message per trial (or one event)."""
+
+    channel: str
+    messages: list[bytes]
+    log_time: int
+    final: bool = False
+
+    @property
+    def size(self) -> int:
+        return sum(len(m) for m in self.messages)
 
 
 @dataclass
-class _Open:
+class _Held:
+    """The messages of a job id held while the orchestrator is asked about it."""
+
+    batches: list[_Batch] = field(default_factory=list)
+    bytes: int = 0
+
+
+@dataclass
+class _Segment:
+    """One open MCAP file of a job."""
+
     file: IO[bytes]
     writer: Writer
     channels: dict[str, int]
     path: Path
-    messages: int = 0
+    last_write: float
+    dirty: bool = False
+
+
+class _Recent:
+    """A set of at most `size` strings that forgets the least recently added first."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: OrderedDict[str, None] = OrderedDict()
+
+    def add(self, item: str) -> None:
+        self._items[item] = None
+        self._items.move_to_end(item)
+        if len(self._items) > self.size:
+            self._items.popitem(last=False)
+
+    def discard(self, item: str) -> None:
+        self._items.pop(item, None)
+
+    def __contains__(self, item: object) -> bool:
+        return item in self._items
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+class _Throttled:
+    """Warnings said at most once per `every_s` each, with how often they happened meanwhile:
+    a flood of hostile samples must not become a flood of log lines."""
+
+    def __init__(self, every_s: float = 10.0) -> None:
+        self.every_s = every_s
+        self._next: dict[str, float] = {}
+        self._count: dict[str, int] = {}
+
+    def warn(self, what: str, detail: str = "", exc_info: bool = False) -> None:
+        count = self._count[what] = self._count.get(what, 0) + 1
+        now = time.monotonic()
+        if now >= self._next.get(what, 0.0):
+            self._next[what], self._count[what] = now + self.every_s, 0
+            log.warning("recorder %s (%d time%s)%s", what, count, "s" * (count > 1), detail,
+                        exc_info=exc_info)
+
+
+_Sample = tuple[str, str, bytes, int]
+"""(channel, key, payload, receipt time in unix ns) as a subscriber callback got it."""
+
+
+class _Inbox:
+    """A bounded queue of samples: zenoh's threads put without blocking, one thread takes all."""
+
+    def __init__(self, max_items: int, max_bytes: int) -> None:
+        self.max_items, self.max_bytes = max_items, max_bytes
+        self._items: list[_Sample] = []
+        self._bytes = 0
+        self._woken = False
+        self._cond = threading.Condition()
+        self.accepted = self.refused = 0
+
+    def put(self, sample: _Sample) -> bool:
+        """Queue one sample, or refuse it (False) when the queue is full."""
+        size = len(sample[2])
+        with self._cond:
+            if len(self._items) >= self.max_items or self._bytes + size > self.max_bytes:
+                self.refused += 1
+                return False
+            self._items.append(sample)
+            self._bytes += size
+            self.accepted += 1
+            if len(self._items) == 1:
+                self._cond.notify()
+            return True
+
+    def wake(self) -> None:
+        """Make the taker return now even when nothing is queued."""
+        with self._cond:
+            self._woken = True
+            self._cond.notify()
+
+    def take(self, timeout: float) -> list[_Sample]:
+        """Everything queued, after waiting up to `timeout` for something (or a `wake`)."""
+        with self._cond:
+            if not self._items and not self._woken:
+                self._cond.wait(timeout)
+            items, self._items, self._bytes, self._woken = self._items, [], 0, False
+            return items
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+class _Verifier:
+    """Asks the orchestrator (`jobs/{id}`) about job ids on a thread of its own, retrying when
+    it does not answer, and reports each id's `Verdict` to `on_verdict`."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, limits: Limits,
+                 on_verdict: Callable[[str, Verdict], None]) -> None:
+        self._session, self._keys, self._limits = session, keys, limits
+        self._on_verdict = on_verdict
+        self._todo: queue.SimpleQueue[str | None] = queue.SimpleQueue()
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="recorder-verifier", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def ask(self, job_id: str) -> None:
+        self._todo.put(job_id)
+
+    def stop(self) -> None:
+        self._stopping.set()
+        self._todo.put(None)
+        self._thread.join()
+
+    def _run(self) -> None:
+        """Ask about each id as it comes; retry unanswered ones later, doubling the wait."""
+        due: list[tuple[float, int, str]] = []
+        """(when to ask, questions asked so far, job id), soonest first."""
+        while not self._stopping.is_set():
+            wait = max(0.0, due[0][0] - time.monotonic()) if due else None
+            try:
+                job_id = self._todo.get(timeout=wait)
+                if job_id is not None:
+                    heapq.heappush(due, (time.monotonic(), 0, job_id))
+            except queue.Empty:
+                pass
+            while due and due[0][0] <= time.monotonic() and not self._stopping.is_set():
+                _, asked, job_id = heapq.heappop(due)
+                verdict = self._ask(job_id)
+                if verdict is None and asked + 1 < self._limits.verify_tries:
+                    retry = self._limits.retry_s * 2 ** asked
+                    heapq.heappush(due, (time.monotonic() + retry, asked + 1, job_id))
+                else:
+                    self._on_verdict(job_id, verdict or Verdict.UNANSWERED)
+
+    def _ask(self, job_id: str) -> Verdict | None:
+        """KNOWN or UNKNOWN from the orchestrator's answer; None when it gave none."""
+        try:
+            status = request(self._session, self._keys.job(job_id), None, JobStatus,
+                             timeout=self._limits.verify_timeout_s)
+        except BusTimeout:
+            return None
+        except DexlabError as exc:
+            return Verdict.UNKNOWN if exc.code in _NOT_A_JOB else None
+        except WireError:  # an answer that is no status: whatever answers there is no job
+            return Verdict.UNKNOWN
+        except Exception:  # the session closing under it, say: ask again, then give up
+            log.debug("recorder could not ask about %r", job_id, exc_info=True)
+            return None
+        return Verdict.KNOWN if status.job_id == job_id else Verdict.UNKNOWN
+
+
+@cache
+def _schema(channel: str) -> bytes:
+    """A channel's JSON Schema, built once: every segment file repeats it."""
+    return json.dumps(json_schema(CHANNELS[channel][1])).encode()
+
+
+def _refuse(message: str) -> WireError:
+    """The error of a sample whose job id is refused, dropped like any malformed one."""
+    return WireError(Error(code=ErrorCode.INVALID, field="job_id", message=message))
 
 
 class Recorder:
-    """Subscribes to a prefix's trials and job events and writes `records/<job>.mcap`."""
+    """Records each announced job of a prefix into `records/<job>.mcap` (then `.partN.mcap`),
+    with at most `max_open` files open and none left open after `idle_s` without a message."""
 
-    def __init__(self, session: zenoh.Session, data_dir: Path, keys: Keys | None = None) -> None:
+    def __init__(self, session: zenoh.Session, data_dir: Path, keys: Keys | None = None, *,
+                 max_open: int = 256, idle_s: float = 30.0, limits: Limits | None = None) -> None:
+        if max_open < 1:
+            raise ValueError("max_open: the recorder needs at least one open file")
         self.session = session
         self.keys = keys or Keys()
         self.dir = data_dir / "records"
         self.dir.mkdir(parents=True, exist_ok=True)
-        self._open: dict[str, _Open] = {}
-        self._closed: OrderedDict[str, None] = OrderedDict()
-        """Jobs whose final event was recorded (the latest MAX_CLOSED): later messages drop."""
-        self._lock = threading.Lock()
+        self.max_open, self.idle_s = max_open, idle_s
+        self.limits = limits or Limits()
+        lim = self.limits
+        self._inbox = _Inbox(lim.queue_samples, lim.queue_bytes)
+        self._verdicts: deque[tuple[str, Verdict]] = deque()
+        self._verifier = _Verifier(session, self.keys, lim, self._on_verdict)
+        self._segments: OrderedDict[str, _Segment] = OrderedDict()
+        """Open files by job, least recently written first."""
+        self._held: dict[str, _Held] = {}
+        self._held_bytes = 0
+        self._known = _Recent(lim.known_ids)
+        self._unknown = _Recent(lim.unknown_ids)
+        self._closed = _Recent(lim.closed_ids)
+        self._finishing: dict[str, float] = {}
+        """Jobs whose final event was recorded, and when to finish them (monotonic)."""
+        self._peak_open = 0
+        self._processed = self._malformed = self._unannounced = self._written = 0
+        self._warn = _Throttled()
+        self._skip = len(self.keys.prefix) + 1
+        self._apis = {Keys.last(self.keys.submit), Keys.last(self.keys.jobs_list)}
+        """`jobs/{id}` names another API for these ids: they are never asked about."""
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._decls: list[Any] = []
 
+    # what a test or benchmark may read while it runs --------------------------------------
+    @property
+    def open_files(self) -> int:
+        """MCAP files open right now."""
+        return len(self._segments)
+
+    @property
+    def peak_open_files(self) -> int:
+        """The most MCAP files that were open at once."""
+        return self._peak_open
+
+    @property
+    def stats(self) -> Stats:
+        """What happened to the samples so far."""
+        return Stats(received=self._inbox.accepted, queue_full=self._inbox.refused,
+                     processed=self._processed, malformed=self._malformed,
+                     unannounced=self._unannounced, written=self._written)
+
+    def sizes(self) -> dict[str, int]:
+        """How much each bounded structure holds now (see `Limits`)."""
+        return {"queued": len(self._inbox), "open_files": len(self._segments),
+                "verifying": len(self._held), "held_bytes": self._held_bytes,
+                "finishing": len(self._finishing),
+                "known": len(self._known), "unknown": len(self._unknown),
+                "closed": len(self._closed)}
+
+    # lifetime -----------------------------------------------------------------------------
     def start(self) -> Recorder:
+        """Start the threads, then subscribe and announce the recorder's liveliness token."""
         k = self.keys
+        self._verifier.start()
+        self._thread.start()
         self._decls = [
-            self.session.liveliness().declare_token(
-                self.keys.service("recorder", uuid.uuid4().hex[:8])),
+            self.session.liveliness().declare_token(k.service("recorder", uuid.uuid4().hex[:8])),
             self.session.declare_subscriber(k.all_trial_requests, self._sub("request")),
             self.session.declare_subscriber(k.all_trial_results, self._sub("result")),
             self.session.declare_subscriber(k.all_job_events, self._sub("event")),
@@ -77,78 +388,232 @@ class Recorder:
         return self
 
     def stop(self) -> None:
+        """Stop listening, write what was received, finish every file."""
         for d in self._decls:
             d.undeclare()
-        with self._lock:
-            for job_id in list(self._open):
-                self._finish(job_id)
+        self._verifier.stop()
+        self._stopping.set()
+        self._inbox.wake()
+        self._thread.join()
 
-    def _sub(self, channel: str):
+    def _sub(self, channel: str) -> Callable[[zenoh.Sample], None]:
+        """A subscriber callback that only queues the sample: zenoh's threads never wait."""
+        put = self._inbox.put
+
         def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                self.record(channel, str(sample.key_expr), sample.payload.to_bytes())
-            except Exception:
-                log.exception("recorder dropped a sample on %s", sample.key_expr)
+            if not put((channel, str(sample.key_expr), sample.payload.to_bytes(),
+                        time.time_ns())):
+                self._warn.warn("dropped samples: its queue is full")
         return on_sample
 
-    def record(self, channel: str, key: str, payload: bytes) -> None:
-        """Validate one message and append it to its job's file."""
-        rel = key[len(self.keys.prefix) + 1:].split("/")
-        job_id = rel[1]
-        model = CHANNELS[channel][1]
-        try:
-            message = decode(model, payload)
-        except WireError as exc:
-            log.warning("recorder dropped a malformed %s on %s: %s", channel, key, exc)
-            return
-        now = time.time_ns()
-        with self._lock:
-            if job_id in self._closed:
-                return
-            rec = self._open.get(job_id) or self._create(job_id)
-            rec.writer.add_message(rec.channels[channel], log_time=now, publish_time=now,
-                                   data=payload)
-            rec.messages += 1
-            if rec.messages % 64 == 0:
-                rec.file.flush()
-            if channel == "event" and message.state.final:
-                self._finish(job_id)
-                self._closed[job_id] = None
-                if len(self._closed) > MAX_CLOSED:
-                    self._closed.popitem(last=False)
+    def _on_verdict(self, job_id: str, verdict: Verdict) -> None:
+        """Hand a verdict to the writer thread, which owns every file and buffer."""
+        self._verdicts.append((job_id, verdict))
+        self._inbox.wake()
 
-    def _create(self, job_id: str) -> _Open:
+    # the writer thread --------------------------------------------------------------------
+    def _run(self) -> None:
+        """Drain the inbox until stopped, settling verdicts first and housekeeping each tick."""
+        next_tick = time.monotonic() + self.limits.flush_s
+        while True:
+            stopping = self._stopping.is_set()
+            samples = self._inbox.take(max(0.0, next_tick - time.monotonic()))
+            while self._verdicts:
+                self._settle(*self._verdicts.popleft())
+            for sample in samples:
+                self._ingest(*sample)
+            if stopping and not samples:
+                break
+            now = time.monotonic()
+            if now >= next_tick:
+                self._tick(now)
+                next_tick = now + self.limits.flush_s
+        if self._held:
+            log.info("recorder stopped while asking about %d job ids; their %d bytes are dropped",
+                     len(self._held), self._held_bytes)
+        for job_id in list(self._segments):
+            self._close(job_id)
+
+    def _ingest(self, channel: str, key: str, payload: bytes, log_time: int) -> None:
+        """Validate one sample and write it, hold it until its job is confirmed, or drop it."""
+        self._processed += 1
+        try:
+            job_id = key[self._skip:].split("/", 2)[1]
+            if job_id in self._closed or job_id in self._unknown:
+                self._unannounced += 1
+                return
+            batch = self._split(channel, job_id, payload, log_time)
+            if job_id in self._known:
+                self._write(job_id, batch)
+            else:
+                self._hold(job_id, batch)
+        except WireError as exc:
+            self._malformed += 1
+            self._warn.warn("dropped malformed samples", f"; the last on {key[:200]}: {exc}")
+        except Exception:  # a full disk or a bug must not stop the recording of other jobs
+            self._failed(f"a sample on {key[:200]}")
+
+    def _failed(self, what: str) -> None:
+        """Log an unexpected failure with its traceback, throttled like the rest."""
+        self._warn.warn("could not record", f"; the last: {what}", exc_info=True)
+
+    def _split(self, channel: str, job_id: str, payload: bytes, log_time: int) -> _Batch:
+        """Validate one sample (once) and cut it into one MCAP message per trial."""
+        if (not job_id or len(job_id) > MAX_JOB_ID or job_id.startswith(".")
+                or "*" in job_id or "$" in job_id or job_id in self._apis):
+            raise _refuse(f"job_id: {job_id[:40]!r}... is no job id")
+        message: Any = decode(BATCHES[channel], payload)
+        if message.job_id != job_id:
+            raise _refuse(f"job_id: {message.job_id[:40]!r} published on the key of {job_id!r}")
+        if channel == "event":
+            return _Batch(channel, [message.model_dump_json().encode()], log_time,
+                          final=message.state.final)
+        items = message.trials if channel == "request" else message.outcomes
+        return _Batch(channel, [i.model_dump_json().encode() for i in items], log_time)
+
+    def _hold(self, job_id: str, batch: _Batch) -> None:
+        """Keep a batch of a job id not yet confirmed, asking the orchestrator about it first."""
+        lim = self.limits
+        held = self._held.get(job_id)
+        if held is None:
+            if len(self._held) >= lim.verifying:
+                self._unannounced += 1
+                self._warn.warn("dropped samples: too many new job ids are being verified")
+                return
+            held = self._held[job_id] = _Held()
+            self._verifier.ask(job_id)
+        size = batch.size
+        if held.bytes + size > lim.held_bytes_per_job or self._held_bytes + size > lim.held_bytes:
+            self._unannounced += 1
+            self._warn.warn("dropped samples of a job id being verified: the buffer is full",
+                            f"; the last of {job_id!r}")
+            return
+        held.batches.append(batch)
+        held.bytes += size
+        self._held_bytes += size
+
+    def _settle(self, job_id: str, verdict: Verdict) -> None:
+        """Write a confirmed job's held batches, or drop an unknown one's and remember it."""
+        held = self._held.pop(job_id, None) or _Held()
+        self._held_bytes -= held.bytes
+        if verdict is Verdict.KNOWN:
+            self._known.add(job_id)
+            for batch in held.batches:
+                try:
+                    self._write(job_id, batch)
+                except Exception:
+                    self._failed(f"a held batch of {job_id!r}")
+            return
+        if verdict is Verdict.UNKNOWN:
+            self._unknown.add(job_id)
+        self._unannounced += len(held.batches)
+        said = "does not know" if verdict is Verdict.UNKNOWN else "did not answer about"
+        self._warn.warn(f"dropped samples of job ids the orchestrator {said}",
+                        f"; the last {job_id!r}")
+
+    def _write(self, job_id: str, batch: _Batch) -> None:
+        """Append a confirmed job's batch to its open file (opening one); a final event starts
+        the job's grace period."""
+        seg = self._segments.get(job_id)
+        if seg is None:
+            seg = self._open(job_id)
+        else:
+            self._segments.move_to_end(job_id)
+        add, channel, t = seg.writer.add_message, seg.channels[batch.channel], batch.log_time
+        for data in batch.messages:
+            add(channel, log_time=t, data=data, publish_time=t)
+        seg.dirty, seg.last_write = True, time.monotonic()
+        self._written += len(batch.messages)
+        if batch.final:
+            self._finishing.setdefault(job_id, seg.last_write + self.limits.final_grace_s)
+
+    def _open(self, job_id: str) -> _Segment:
+        """Start the job's next segment file, finishing the least recently written beyond
+        `max_open`."""
+        while len(self._segments) >= self.max_open:
+            self._close(next(iter(self._segments)))
         path = self.dir / f"{job_id}.mcap"
         n = 1
         while path.exists():
             n += 1
             path = self.dir / f"{job_id}.part{n}.mcap"
         f = path.open("wb")
-        writer = Writer(f, chunk_size=64 * 1024, compression=CompressionType.ZSTD)
-        writer.start(profile="", library="dexlab")
-        channels = {}
-        for name, (topic, model) in CHANNELS.items():
-            schema = json.dumps(json_schema(model)).encode()
-            sid = writer.register_schema(name=topic.strip("/").replace("/", "."),
-                                         encoding="jsonschema", data=schema)
-            channels[name] = writer.register_channel(topic=topic, message_encoding="json",
-                                                     schema_id=sid,
-                                                     metadata={"job_id": job_id})
-        rec = _Open(f, writer, channels, path)
-        self._open[job_id] = rec
-        return rec
+        try:
+            writer = Writer(f, chunk_size=64 * 1024, compression=CompressionType.ZSTD)
+            writer.start(profile="", library="dexlab")
+            channels = {}
+            for name, (topic, _model) in CHANNELS.items():
+                sid = writer.register_schema(name=topic.strip("/").replace("/", "."),
+                                             encoding="jsonschema", data=_schema(name))
+                channels[name] = writer.register_channel(
+                    topic=topic, message_encoding="json", schema_id=sid,
+                    metadata={"job_id": job_id, "segment": str(n)})
+        except BaseException:
+            f.close()
+            raise
+        seg = self._segments[job_id] = _Segment(f, writer, channels, path, time.monotonic())
+        self._peak_open = max(self._peak_open, len(self._segments))
+        return seg
 
-    def _finish(self, job_id: str) -> None:
-        rec = self._open.pop(job_id)
-        rec.writer.finish()
-        rec.file.close()
+    def _close(self, job_id: str) -> None:
+        """Finish a job's open file; it is closed even when finishing fails (a full disk)."""
+        seg = self._segments.pop(job_id)
+        try:
+            seg.writer.finish()
+            seg.file.close()
+        except Exception:
+            self._failed(f"finishing {seg.path}")
+            with suppress(OSError):
+                seg.file.close()
+
+    def _tick(self, now: float) -> None:
+        """Finish ended jobs and files idle for `idle_s`; write out the others' open chunks."""
+        for job_id, when in list(self._finishing.items()):
+            if when <= now:
+                del self._finishing[job_id]
+                if job_id in self._segments:
+                    self._close(job_id)
+                self._closed.add(job_id)
+                self._known.discard(job_id)
+        for job_id, seg in list(self._segments.items()):
+            if now - seg.last_write >= self.idle_s:
+                self._close(job_id)
+            elif seg.dirty:
+                try:
+                    seg.writer.flush()
+                    seg.dirty = False
+                except Exception:
+                    self._failed(f"flushing {seg.path}")
+                    self._close(job_id)
+
+
+_SEGMENT = re.compile(r"(?P<job>.+?)(?:\.part(?P<n>\d+))?\.mcap")
+"""A segment file's name: `<job>.mcap`, then `<job>.part2.mcap`, ..."""
+
+
+def segments(target: str | Path, records: Path) -> list[Path]:
+    """Every segment file of one job, in order: `target` is one of them or the job's id (then
+    looked up in `records`)."""
+    path = Path(target)
+    if path.suffix == ".mcap":
+        m = _SEGMENT.fullmatch(path.name)
+        job_id, directory = (m["job"] if m else path.stem), path.parent
+    else:
+        job_id, directory = str(target), records
+    found = []
+    for p in directory.glob(f"{glob.escape(job_id)}*.mcap"):
+        m = _SEGMENT.fullmatch(p.name)
+        if m and m["job"] == job_id:
+            found.append((int(m["n"] or 1), p))
+    return [p for _, p in sorted(found)]
 
 
 def summarize(path: Path) -> dict[str, Any]:
-    """Channels, message counts, time span and the last job event of one recording."""
+    """Channels, message counts, time span and the last job event of one segment file."""
     counts: dict[str, int] = {}
     first = last = None
     last_event: dict[str, Any] | None = None
+    job_id: str | None = None
     finished = True
     with path.open("rb") as f:
         try:
@@ -161,8 +626,9 @@ def summarize(path: Path) -> dict[str, Any]:
                 messages.extend(NonSeekingReader(f).iter_messages(log_time_order=False))
             except Exception:
                 log.debug("unfinished recording ends early: %s", path)
-    for _schema, channel, message in messages:
+    for _s, channel, message in messages:
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        job_id = job_id or channel.metadata.get("job_id")
         first = message.log_time if first is None else min(first, message.log_time)
         last = message.log_time if last is None else max(last, message.log_time)
         if channel.topic == CHANNELS["event"][0]:
@@ -170,29 +636,29 @@ def summarize(path: Path) -> dict[str, Any]:
     return {"file": str(path), "finished": finished, "channels": counts,
             "messages": sum(counts.values()),
             "duration_s": ((last - first) / 1e9) if first is not None else 0.0,
-            "job_id": last_event["job_id"] if last_event else None,
+            "job_id": last_event["job_id"] if last_event else job_id,
             "final_state": last_event["state"] if last_event else None}
 
 
-def raise_open_file_limit() -> int:
-    """Lift this process's soft limit on open files to the hard one and return it: every
-    running job holds its MCAP file open, and a desktop's default soft limit is 1024."""
-    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    unlimited = resource.RLIM_INFINITY
-    if soft == unlimited or (hard != unlimited and soft >= hard):
-        return soft
-    target = hard if hard != unlimited else max(soft, 65536)
-    resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
-    return target
+def summarize_job(paths: list[Path]) -> dict[str, Any]:
+    """One job's recording across its segment files (in order): totals, then each file's."""
+    files = [summarize(p) for p in paths]
+    channels: dict[str, int] = {}
+    for s in files:
+        for topic, n in s["channels"].items():
+            channels[topic] = channels.get(topic, 0) + n
+    states = [s["final_state"] for s in files if s["final_state"]]
+    return {"job_id": next((s["job_id"] for s in files if s["job_id"]), None),
+            "segments": len(files), "finished": all(s["finished"] for s in files),
+            "channels": channels, "messages": sum(channels.values()),
+            "final_state": states[-1] if states else None, "files": files}
 
 
-def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:
+def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None,
+         max_open: int = 256) -> None:
     """Run the recorder until SIGINT/SIGTERM."""
-    from bus import open_service_session, wait_for_signal
-
-    raise_open_file_limit()
     session = open_service_session(connect, config_file)
-    rec = Recorder(session, data_dir, Keys(prefix)).start()
+    rec = Recorder(session, data_dir, Keys(prefix), max_open=max_open).start()
     try:
         wait_for_signal()
     finally:

@@ -30,7 +30,8 @@ def _deny_rules(keys: Keys) -> list[tuple[str, str, list[str], list[str]]]:
     """(rule id, the one role it does not apply to, messages, key expressions)."""
     p = keys.prefix
     return [
-        ("store-write", "orchestrator", ["query"], [keys.store("put"), keys.store("delete")]),
+        ("store-write", "orchestrator", ["query"],
+         [keys.store("put"), keys.store("put_many"), keys.store("delete")]),
         ("take-lease", "worker", ["query"], [keys.lease]),
         ("post-result", "worker", ["put"], [keys.all_trial_results]),
         ("worker-token", "worker", ["liveliness_token"], [f"{p}/workers/**"]),

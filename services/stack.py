@@ -35,6 +35,7 @@ class Stack:
     endpoint: str = DEFAULT_ENDPOINT
     workers: int = 1
     prefix: str = "dexlab/v1"
+    orchestrators: int = 1
     router_in_process: bool = True
     config_file: Path | None = None
     configs: dict[str, Path] = field(default_factory=dict)
@@ -75,9 +76,11 @@ class Stack:
             self._spawn("router", "router", "--listen", self.endpoint)
             self._client_session(time.monotonic() + 30).close()  # listening before services start
 
-    def start_orchestrator(self) -> subprocess.Popen:
-        return self._spawn("orchestrator", "orchestrator", *self._common(),
-                           "--data", str(self.data_dir))
+    def start_orchestrator(self, shard: int = 0) -> subprocess.Popen:
+        """Start one orchestrator shard ("orchestrator", or "orchestrator-I" of several)."""
+        name = "orchestrator" if self.orchestrators == 1 else f"orchestrator-{shard}"
+        return self._spawn(name, "orchestrator", *self._common(), "--data", str(self.data_dir),
+                           "--shard", f"{shard}/{self.orchestrators}")
 
     def start_store(self) -> subprocess.Popen:
         return self._spawn("store", "store", *self._common(), "--data", str(self.data_dir))
@@ -97,7 +100,8 @@ class Stack:
         try:
             self.start_router()
             self.start_store()
-            self.start_orchestrator()
+            for shard in range(self.orchestrators):
+                self.start_orchestrator(shard)
             self.start_recorder()
             for _ in range(self.workers):
                 self.start_worker()
@@ -123,7 +127,10 @@ class Stack:
                     alive = list(s.liveliness().get(self.keys.all_workers, timeout=1.0))
                     recorder = list(s.liveliness().get(self.keys.service("recorder", "*"),
                                                        timeout=1.0))
-                    if sum(r.ok is not None for r in alive) >= want and (
+                    shards = list(s.liveliness().get(self.keys.service("orchestrator", "*"),
+                                                     timeout=1.0))
+                    if sum(r.ok is not None for r in alive) >= want and sum(
+                            r.ok is not None for r in shards) >= self.orchestrators and (
                             "recorder" not in self.procs or any(r.ok for r in recorder)):
                         return
                 except (BusTimeout, DexlabError):

@@ -72,3 +72,18 @@ def test_schemas_command_writes_json_schemas(tmp_path: Path):
     assert out.returncode == 0
     spec = json.loads((tmp_path / "s" / "JobSpec.json").read_text())
     assert "es_primitive" in json.dumps(spec) and (tmp_path / "s" / "Error.json").exists()
+
+
+def test_bench_dispatch_reports_what_one_orchestrator_feeds():
+    from tests.conftest import free_port
+
+    out = dexlab("bench", "dispatch", "--workers", "1,2", "--trials", "400", "--port",
+                 str(free_port()), "--json", timeout=240)
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout.strip().splitlines()[-1])
+    assert [r["workers"] for r in summary["runs"]] == [1, 2]
+    assert all(r["trials"] == 400 for r in summary["runs"])  # every trial counted, once
+    assert summary["trials_per_s"] == max(r["trials_per_s"] for r in summary["runs"]) > 0
+    assert summary["es_trial_ms"] > 0 and summary["orchestrator_cpu_ms_per_trial"] > 0
+    assert summary["feed_ratio"] == summary["es_trial_ms"] / summary[
+        "orchestrator_cpu_ms_per_trial"]

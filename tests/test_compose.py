@@ -23,6 +23,10 @@ def test_compose_file_describes_the_stack():
         command = services[name]["command"]
         assert command[0] == name and "tcp/router:7447" in command
     assert "dexlab-data" in doc["volumes"]
+    shards = [services["orchestrator"]["command"], services["orchestrator-1"]["command"]]
+    assert [c[c.index("--shard") + 1] for c in shards] == ["0/${DEXLAB_SHARDS:-1}",
+                                                          "1/${DEXLAB_SHARDS:-2}"]
+    assert services["orchestrator-1"]["profiles"] == ["sharded"]
 
 
 @pytest.mark.skipif(shutil.which("docker-compose") is None,

@@ -15,7 +15,8 @@ from schemas.dmp import DmpGrasp, DmpPrimitiveData, DmpReproduceJob, DmpRolloutQ
 from schemas.es import EsPrimitiveData, ObjectSpec
 from schemas.store import Primitive, Provenance
 from services.store.dmp_rollout import lookup_dmp_rollout
-from services.store.lookups import LOOKUPS, LookupFailed
+from services.store.errors import LookupFailed
+from services.store.lookups import LOOKUPS
 
 TOL_FRACTION = 0.01
 """Reproductions land within 1% of the demonstration's range (stated tolerance)."""

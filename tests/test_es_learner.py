@@ -166,31 +166,45 @@ def test_checkpoint_round_trip_mid_job_gives_the_same_result(method: str) -> Non
 
 
 def test_checkpoint_parts_are_the_changed_entries_and_rebuild_the_state() -> None:
-    """Merging each step's changed parts reproduces state(); a tell changes one entry only."""
+    """Merging each step's changed parts and appended history reproduces state(); a tell
+    changes one entry only, and a part does not grow with the generations."""
     job = table_job(seed=5).model_copy(update={"optimizer": OptimizerSpec(
         threshold=-25.0, max_generations=6)})
     learner = EsTableLearner.create(job, {})
-    head, stored = learner.checkpoint(full=False)
-    assert head == {} and sorted(stored) == [0, 1, 2, 3]  # everything the first time
+    head, stored, logs = learner.checkpoint(full=False)
+    assert head == {} and sorted(stored) == [0, 1, 2, 3] and logs == {}  # all parts at first
+    history: dict[int, list[float]] = {i: [] for i in range(4)}
+
+    def merge(parts: dict, new_logs: dict) -> None:
+        stored.update(parts)
+        for i, values in new_logs.items():
+            history[i] += values
+
+    def assembled() -> dict:
+        return {"parts": [{**stored[i], "history": history[i]} for i in range(4)]}
+
     pending = learner.ask()
-    stored.update(learner.checkpoint(full=False)[1])
-    sizes = []
+    merge(*learner.checkpoint(full=False)[1:])
+    sizes, part_bytes = [], []
     while not learner.done:
         for a in pending:
             learner.tell(a.key, linear_stand_in_hand(a.request))
             learner.take_primitives()
-            head, parts = learner.checkpoint(full=False)
+            head, parts, new_logs = learner.checkpoint(full=False)
             sizes.append(len(parts))
-            stored.update(parts)
-            assert {**head, "parts": [stored[i] for i in range(4)]} == learner.state()
+            part_bytes += [len(json.dumps(p)) for p in parts.values()]
+            merge(parts, new_logs)
+            assert {**head, **assembled()} == learner.state()
         pending = learner.ask()
-        _, parts = learner.checkpoint(full=False)
-        stored.update(parts)
+        merge(*learner.checkpoint(full=False)[1:])
     assert max(sizes) == 1 and sizes.count(0) == 0
-    _, everything = learner.checkpoint(full=True)
-    assert sorted(everything) == [0, 1, 2, 3] and learner.checkpoint(full=False)[1] == {}
+    assert all(len(h) >= 6 for h in history.values())
+    assert max(part_bytes) < 1.5 * min(part_bytes)  # no history inside a part
+    _, everything, all_logs = learner.checkpoint(full=True)
+    assert sorted(everything) == [0, 1, 2, 3] and all_logs == history
+    assert learner.checkpoint(full=False)[1:] == ({}, {})
     resumed = EsTableLearner.from_state(job, json.loads(json.dumps(
-        {"parts": [stored[i] for i in range(4)]})))
+        {"parts": [{**stored[i], "log": history[i]} for i in range(4)]})))
     assert resumed.result() == learner.result()
 
 

@@ -12,8 +12,9 @@ from schemas.errors import ErrorCode
 from schemas.es import EsLookupQuery, EsPrimitiveData, ObjectSpec
 from schemas.store import Primitive, Provenance
 from services.store.db import PrimitiveDB
+from services.store.errors import LookupFailed
 from services.store.es_lookup import combine_commands, interpolate
-from services.store.lookups import LOOKUPS, LookupFailed
+from services.store.lookups import LOOKUPS
 
 J_DIM = 16
 OBJECTS = [ObjectSpec(name="small", size_mm=(50, 30, 40)), ObjectSpec(name="box"),

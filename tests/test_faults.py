@@ -20,7 +20,7 @@ from schemas.codec import decode
 from schemas.es import EsLookupQuery, EsTableJob
 from schemas.jobs import JobState, JobStatus
 from schemas.store import Primitive, PutReply
-from schemas.trials import TrialOutcome
+from schemas.trials import TrialOutcome, TrialOutcomes
 from services.recorder import summarize
 from tests.test_jobs_bus import assert_counted_once, small_table, trial_rows
 from tests.test_store import es_primitive as _es_primitive
@@ -79,23 +79,24 @@ def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_fact
             time.sleep(0.01)
         else:
             pytest.fail("worker-1 never held a lease")
-        trial_id = held[0][0]
+        held_ids = {r[0] for r in held}  # the batch it holds: one running, the rest queued
         late: list[TrialOutcome] = []
         sub = dx.session.declare_subscriber(
-            dx.keys.trial_result(job.id, trial_id),
-            lambda s: late.append(decode(TrialOutcome, s.payload.to_bytes())))
+            dx.keys.trial_results(job.id),
+            lambda s: late.extend(o for o in decode(TrialOutcomes, s.payload.to_bytes()).outcomes
+                                  if o.trial_id in held_ids and mark in o.worker_id))
         time.sleep(3.5)  # past the 1.5 s lease, short of zenoh's own link lease
         st.kill("worker-1", signal.SIGCONT)
-        until(lambda: any(mark in o.worker_id for o in late), 20,
-              "the frozen worker's result never arrived")
+        until(lambda: bool(late), 20, "the frozen worker's result never arrived")
         sub.undeclare()
         status = job.wait(timeout=120)
         assert status.state == JobState.DONE, status.error
-        stale = [o for o in late if mark in o.worker_id]
-        assert stale[0].attempt == 1
-        (row,) = [r for r in trial_rows(st.data_dir, job.id) if r[0] == trial_id]
-        assert row[1] == "done" and row[2] >= 2  # re-issued, then counted ...
-        assert mark not in row[3]  # ... from the other worker, not the late one
+        assert late[0].attempt == 1
+        rows = {r[0]: r for r in trial_rows(st.data_dir, job.id)}
+        for o in late:  # (the queued ones it finds expired when it wakes, and skips)
+            row = rows[o.trial_id]
+            assert row[1] == "done" and row[2] >= 2  # re-issued, then counted ...
+            assert mark not in row[3]  # ... from the other worker, not the late one
         assert_counted_once(st, dx, job.id)
         record = summarize(st.data_dir / "records" / f"{job.id}.mcap")
         assert record["channels"]["/trials/result"] > status.trials_done + status.trials_failed

@@ -24,7 +24,7 @@ from schemas.errors import Error, ErrorCode
 from schemas.es import EsLookupQuery, EsPrimitiveJob, EsTableJob, EsTrialResult
 from schemas.jobs import JobsQuery
 from schemas.store import GetQuery, ListQuery, Primitive, PutReply
-from schemas.trials import LeaseReply, LeaseRequest, TrialOutcome
+from schemas.trials import LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
 from services.stack import Stack
 from tests.conftest import free_port
 from tests.test_store import es_primitive
@@ -198,7 +198,7 @@ def test_oversized_and_deeply_nested_payloads_are_refused_everywhere(fuzz_stack,
         assert isinstance(answer, Error) and answer.code == ErrorCode.BAD_JSON, answer
         assert "nest" in answer.message
     for payload in (huge, deep):
-        dx.session.put(dx.keys.trial_result("j-x", "t-x"), payload)
+        dx.session.put(dx.keys.trial_results("j-x"), payload)
         dx.session.put(dx.keys.job_events("j-x"), payload)
     time.sleep(0.3)
     assert_all_alive(fuzz_stack)
@@ -206,51 +206,52 @@ def test_oversized_and_deeply_nested_payloads_are_refused_everywhere(fuzz_stack,
 
 def _leased_trial(dx: Client) -> tuple[LeaseRequest, Any]:
     ask_ = LeaseRequest(worker_id="fuzzer", kinds=["es_trial"])
-    lease = request(dx.session, dx.keys.lease, ask_, LeaseReply).lease
-    assert lease is not None, "the seed job has trials to lease"
-    return ask_, lease
+    leases = request(dx.session, dx.keys.lease, ask_, LeaseReply).leases
+    assert len(leases) == 1, "the seed job has trials to lease, one for a credit of one"
+    return ask_, leases[0]
 
 
 def test_hostile_trial_results_never_reach_a_learner(fuzz_stack, dx):
-    """Forged and malformed results on the subscribers; the job counts none of them."""
+    """Forged and malformed result batches on the subscribers; the job counts none of them."""
     _, lease = _leased_trial(dx)
     good = EsTrialResult(perception=[0.0] * 10, true_perception=[0.0] * 10,
                          hand_config=[0.0] * 16, grasp_forces=[1.0] * 4)
     outcome = TrialOutcome(job_id=lease.job_id, trial_id=lease.trial_id, worker_id="fuzzer",
                            attempt=lease.attempt, result=good).model_dump(mode="json")
-    key = dx.keys.trial_result(lease.job_id, lease.trial_id)
-    sent = 0
+
+    def batch(one: dict[str, Any]) -> bytes:
+        return json.dumps({"job_id": lease.job_id, "outcomes": [one]}).encode()
+
+    key = dx.keys.trial_results(lease.job_id)
+    valid = json.loads(batch(outcome))
 
     @FUZZ
-    @given(payload=hostile_payloads(outcome))
+    @given(payload=hostile_payloads(valid))
     def forge(payload: bytes) -> None:
-        nonlocal sent
         try:
-            decode(TrialOutcome, payload)
-            return  # a well-formed outcome from the lease holder is a genuine result
+            decode(TrialOutcomes, payload)
+            return  # a well-formed batch from the lease holder is a genuine result
         except WireError:
             pass
         dx.session.put(key, payload)
-        for other in ("request", "events"):  # the recorder's subscriptions
-            dx.session.put(f"{dx.keys.prefix}/trials/{lease.job_id}/t-{sent}/{other}", payload)
+        dx.session.put(dx.keys.trial_requests(lease.job_id), payload)  # the recorder's
         dx.session.put(dx.keys.job_events(lease.job_id), payload)
-        sent += 1
 
     forge()
     for attempt in (0, -1, lease.attempt + 1):  # results for leases nobody holds
-        dx.session.put(key, json.dumps({**outcome, "attempt": attempt}).encode())
+        dx.session.put(key, batch({**outcome, "attempt": attempt}))
     for field in ("perception", "hand_config"):
-        bad = replaced(outcome, ("result", field, 0), math.nan)
-        dx.session.put(key, json.dumps(bad).encode())
+        dx.session.put(key, batch(replaced(outcome, ("result", field, 0), math.nan)))
+    dx.session.put(key, json.dumps({"job_id": "j-other", "outcomes": [outcome]}).encode())
     time.sleep(0.5)
     assert_all_alive(fuzz_stack)
     status = dx.job(lease.job_id).status()
     assert status.trials_done == 0 and status.trials_failed == 0, status
-    dx.session.put(key, json.dumps(outcome).encode())  # now the real one is counted, once
+    dx.session.put(key, batch(outcome))  # now the real one is counted, once
     deadline = time.monotonic() + 5
     while dx.job(lease.job_id).status().trials_done == 0 and time.monotonic() < deadline:
         time.sleep(0.05)
-    dx.session.put(key, json.dumps(outcome).encode())
+    dx.session.put(key, batch(outcome))
     time.sleep(0.3)
     assert dx.job(lease.job_id).status().trials_done == 1
 

@@ -28,6 +28,19 @@ def test_parts_replace_by_index_and_reassemble_in_order(db: JobDB) -> None:
                                            "parts": [{"n": 0}, {"n": 11}, {"n": 2}]}
 
 
+def test_logs_append_per_part_and_a_full_write_replaces_them(db: JobDB) -> None:
+    with db.transaction() as c:
+        db.put_parts(c, "j1", {0: {"n": 0}, 1: {"n": 1}})
+        db.append_logs(c, "j1", {0: [1.0, 2.0]}, full=True)
+    with db.transaction() as c:
+        db.append_logs(c, "j1", {0: [3.0], 1: [-1.0]}, full=False)
+    assert db.checkpoint(db.job("j1"))["parts"] == [{"n": 0, "log": [1.0, 2.0, 3.0]},
+                                                    {"n": 1, "log": [-1.0]}]
+    with db.transaction() as c:
+        db.append_logs(c, "j1", {1: [5.0]}, full=True)
+    assert db.checkpoint(db.job("j1"))["parts"] == [{"n": 0}, {"n": 1, "log": [5.0]}]
+
+
 def test_a_learner_without_parts_keeps_its_row_state(db: JobDB) -> None:
     with db.transaction() as c:
         db.update_job(c, "j1", checkpoint={"whole": [1, 2]})

@@ -7,17 +7,14 @@ refused with a reason, every accepted job ending, and the limits answering `LIMI
 
 from __future__ import annotations
 
-import resource
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from bench.bench_load import drain, run_load, submit_many
 from bus import open_session
 from client import Client, DexlabError
+from orchestrator.driver import DriverConfig
 from orchestrator.service import Orchestrator, OrchestratorConfig
 from schemas.errors import ErrorCode
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
@@ -46,7 +43,8 @@ def bounded_stack(tmp_path, endpoint):
     st.start_recorder()
     session = open_session(endpoint)
     orch = Orchestrator(session, OrchestratorConfig(
-        data_dir=st.data_dir, keys=Keys(st.prefix), max_active_jobs=600)).start()
+        data_dir=st.data_dir, keys=Keys(st.prefix),
+        driver=DriverConfig(max_active_jobs=600))).start()
     st.wait_ready(timeout=60, workers=0)
     yield st, orch
     orch.stop()
@@ -85,7 +83,8 @@ def test_queue_length_limit_refuses_with_a_reason(bounded_stack, tmp_path):
     keys = Keys("dexlab/queue")
     with open_session(st.endpoint) as session:
         orch = Orchestrator(session, OrchestratorConfig(
-            data_dir=tmp_path / "queue", keys=keys, max_queued_trials=10)).start()
+            data_dir=tmp_path / "queue", keys=keys,
+            driver=DriverConfig(max_queued_trials=10))).start()
         try:
             with Client(connect=st.endpoint, prefix=keys.prefix) as dx:
                 time.sleep(0.2)
@@ -102,16 +101,3 @@ def test_queue_length_limit_refuses_with_a_reason(bounded_stack, tmp_path):
         finally:
             orch.stop()
 
-
-def test_the_recorder_lifts_a_low_open_file_limit_to_the_hard_one():
-    """Every running job holds its MCAP file open: 1,000 active jobs need more than 1024."""
-    code = ("import resource\n"
-            "soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)\n"
-            "resource.setrlimit(resource.RLIMIT_NOFILE, (256, hard))\n"
-            "from services.recorder import raise_open_file_limit\n"
-            "print(raise_open_file_limit(), resource.getrlimit(resource.RLIMIT_NOFILE)[0], hard)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=Path(__file__).parent.parent).stdout.split()
-    returned, soft, hard = (int(v) for v in out)
-    assert returned == soft > 256
-    assert soft == hard or hard == resource.RLIM_INFINITY

@@ -44,7 +44,8 @@ from schemas.novelty import (
 )
 from schemas.store import Primitive, Provenance
 from services.store.db import PrimitiveDB
-from services.store.lookups import LOOKUPS, LookupFailed
+from services.store.errors import LookupFailed
+from services.store.lookups import LOOKUPS
 from workers.executors.novelty import NoveltyPushExecutor, SomBabbleExecutor
 
 

@@ -1,40 +1,70 @@
-"""Lease bookkeeping: fair shares across jobs, kinds, expiry and dead workers."""
+"""Lease bookkeeping: fair shares across jobs, batches, kinds, expiry, dead workers, acceptance."""
 
 from __future__ import annotations
 
 from orchestrator.scheduler import Scheduler
 
 
-def test_leases_alternate_between_jobs_whatever_their_sizes():
-    s = Scheduler()
-    for i in range(10):
-        s.add("big", f"b{i}", "es_trial")
-    for i in range(3):
-        s.add("small", f"s{i}", "es_trial")
-    order = [s.lease("w", {"es_trial"}, 0.0)[0] for _ in range(6)]
-    assert order.count("big") == order.count("small") == 3
+def queued(s: Scheduler, job: str, ids: list[str], kind: str = "k") -> None:
+    s.add_job(job, lease_s=30.0)
+    s.add(job, [(t, kind, "{}") for t in ids])
 
 
-def test_kinds_filter_and_attempts_count_up():
+def test_a_batch_alternates_between_jobs_whatever_their_sizes():
     s = Scheduler()
-    s.add("j", "a", "dmp_exec")
-    s.add("j", "b", "es_trial")
-    assert s.lease("w", {"es_trial"}, 0.0) == ("j", "b")
-    assert s.lease("w", {"es_trial"}, 0.0) is None
-    key = s.lease("w", {"dmp_exec"}, 0.0, attempts=lambda key: 2)
-    assert key == ("j", "a") and s.holder(key).attempt == 3
+    queued(s, "big", [f"b{i}" for i in range(10)])
+    queued(s, "small", [f"s{i}" for i in range(3)])
+    grants = s.lease("w", {"k"}, 6, 0.0)
+    assert [g.job_id for g in grants].count("big") == 3 == [g.job_id for g in grants].count(
+        "small")
+    assert [g.trial_id for g in grants if g.job_id == "big"] == ["b0", "b1", "b2"]
+    assert len(s.lease("w", {"k"}, 100, 0.0)) == 7 and s.queued_total() == 0
+
+
+def test_kinds_filter_and_attempts_count_up_from_a_resumed_trial():
+    s = Scheduler()
+    s.add_job("j", lease_s=5.0)
+    s.add("j", [("a", "dmp_exec", "{}"), ("b", "es_trial", "{}")], attempts={"a": 2})
+    assert [g.trial_id for g in s.lease("w", {"es_trial"}, 8, 0.0)] == ["b"]
+    assert s.lease("w", {"es_trial"}, 8, 0.0) == []
+    (g,) = s.lease("w", {"dmp_exec"}, 8, 0.0)
+    assert (g.trial_id, g.attempt, g.deadline) == ("a", 3, 5.0)
+    assert sorted(s.take_granted()) == [("j", "a", 3, "w"), ("j", "b", 1, "w")]
+    assert s.take_granted() == []
 
 
 def test_expired_and_dead_workers_leases_go_back_to_the_front():
     s = Scheduler()
-    for t in ("t1", "t2", "t3"):
-        s.add("j", t, "k")
-    s.lease("w1", {"k"}, 0.0, lambda job: 5.0)
-    s.lease("w2", {"k"}, 0.0, lambda job: 50.0)
-    assert s.expire(now=10.0) == [("j", "t1")]
-    assert s.release_worker("w2") == [("j", "t2")]
-    assert s.pending("j") == 3 and s.leased("j") == 0
-    assert s.lease("w3", {"k"}, 11.0)[1] == "t2"  # re-issues come before new work
-    s.complete(("j", "t2"))
+    s.add_job("j", lease_s=5.0)
+    s.add("j", [(t, "k", "{}") for t in ("t1", "t2", "t3")])
+    s.lease("w1", {"k"}, 1, 0.0)
+    s.lease("w2", {"k"}, 1, 6.0)
+    assert s.expire(now=10.0) == [("j", "t1", 1)]
+    assert s.release_worker("w2") == [("j", "t2", 1)]
+    assert s.open_trials("j") == 3 and s.queued_total() == 3
+    assert s.lease("w3", {"k"}, 1, 11.0)[0].trial_id == "t2"  # re-issues come before new work
     s.remove_job("j")
-    assert s.lease("w3", {"k"}, 11.0) is None and s.queued_total() == 0
+    assert s.lease("w3", {"k"}, 1, 11.0) == [] and s.queued_total() == 0
+
+
+def test_a_result_counts_once_and_only_from_the_live_lease():
+    s = Scheduler()
+    queued(s, "j", ["t1", "t2"])
+    s.lease("w1", {"k"}, 2, 0.0)
+    assert s.accept("j", "t1", "w2", 1) is None  # another worker
+    assert s.accept("j", "t1", "w1", 2) is None  # another attempt
+    assert s.accept("j", "t1", "w1", 1) == "k"
+    assert s.accept("j", "t1", "w1", 1) is None  # a duplicate
+    s.release_worker("w1")
+    assert s.accept("j", "t2", "w1", 1) is None  # revoked: its worker died
+    (g,) = s.lease("w2", {"k"}, 1, 0.0)
+    assert s.accept("j", "t2", "w2", g.attempt) == "k" and s.open_trials("j") == 0
+
+
+def test_after_a_restart_the_last_recorded_attempt_counts():
+    s = Scheduler()
+    s.add_job("j", lease_s=30.0)
+    s.add("j", [("t", "k", "{}")], attempts={"t": 3})
+    assert s.accept("j", "t", "w-old", 2) is None
+    assert s.accept("j", "t", "w-old", 3) == "k"
+    assert s.queued_total() == 0 and s.lease("w", {"k"}, 1, 0.0) == []

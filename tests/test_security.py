@@ -133,9 +133,9 @@ def test_only_workers_may_take_leases_or_post_results(secure_stack, profile):
         sub = rec.declare_subscriber(keys.all_trial_results,
                                      lambda sample: seen.append(sample.payload.to_bytes()))
         with as_role(secure_stack, profile, "client") as s:
-            s.put(keys.trial_result("j-x", "t-x"), b'{"forged": true}')
+            s.put(keys.trial_results("j-x"), b'{"forged": true}')
         with as_role(secure_stack, profile, "worker") as s:
-            s.put(keys.trial_result("j-x", "t-y"), b'{"from": "worker"}')
+            s.put(keys.trial_results("j-y"), b'{"from": "worker"}')
         deadline = time.monotonic() + 3
         while not seen and time.monotonic() < deadline:
             time.sleep(0.05)

@@ -1,8 +1,11 @@
-"""A worker process: holds a liveliness token, pulls leases, runs executors, puts outcomes.
+"""A worker process: holds a liveliness token, pulls batches of leases, runs executors, puts
+outcomes in batches.
 
 Stateless: every outcome is a function of its lease's request. Whatever a trial does (raises,
 returns NaN, exceeds its step budget) becomes a failed outcome with the reason, and the worker
-goes on to the next lease.
+goes on to the next lease. A feeder thread keeps a small local queue of leases topped up (its
+credit: about `BATCH_S` of work at the measured trial time), so the lease round trip overlaps
+the trials; outcomes go back one batch per job when the queue runs dry or `FLUSH_S` has passed.
 """
 
 from __future__ import annotations
@@ -15,21 +18,30 @@ import threading
 import time
 import traceback
 import uuid
+from collections import deque
 from collections.abc import Iterable
 from typing import Any
 
 import zenoh
 
-from bus import DexlabError, request
-from schemas.codec import encode
+from schemas.codec import WireError, decode, encode
 from schemas.keys import Keys
-from schemas.trials import Lease, LeaseReply, LeaseRequest, TrialOutcome
+from schemas.trials import Lease, LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
 from workers.executors import EXECUTORS, Executor, TrialFailed
 
 log = logging.getLogger(__name__)
 
 LONG_POLL_S = 2.0
 """How long the orchestrator may hold a lease query while it has no work for this worker."""
+
+BATCH_S = 0.05
+"""Work to hold in the local queue: credit = BATCH_S / the mean trial time (at least 1)."""
+
+FLUSH_S = 0.005
+"""Put finished outcomes at least this often while more leases are queued."""
+
+MAX_CREDIT = 64
+"""The most trials one worker holds at once (queued and running)."""
 
 
 def _non_finite(value: Any, path: str = "result") -> str | None:
@@ -72,10 +84,11 @@ def run_trial(executors: dict[str, Executor], lease: Lease, worker_id: str) -> T
 
 
 class Worker:
-    """Pulls trials of its kinds from the orchestrator until stopped."""
+    """Pulls batches of trials of its kinds from the orchestrator(s) until stopped."""
 
     def __init__(self, session: zenoh.Session, keys: Keys | None = None,
-                 kinds: list[str] | None = None, worker_id: str | None = None) -> None:
+                 kinds: list[str] | None = None, worker_id: str | None = None,
+                 max_credit: int = MAX_CREDIT) -> None:
         self.session = session
         self.keys = keys or Keys()
         unknown = sorted(set(kinds or ()) - set(EXECUTORS))
@@ -85,30 +98,128 @@ class Worker:
         self.executors: dict[str, Executor] = {k: EXECUTORS[k]() for k in self.kinds}
         self.worker_id = worker_id or (f"{socket.gethostname()}-{os.getpid()}-"
                                        f"{uuid.uuid4().hex[:4]}")
+        self.max_credit = max_credit
         self.trials_run = 0
+        self._queue: deque[Lease] = deque()
+        self._running = 0
+        self._trial_s: float | None = None  # moving mean of a trial's wall time
+        self._open_gets = 0
+        self._partial_gets = 0  # open lease queries that already brought leases
+        self._cond = threading.Condition()
         self._token = session.liveliness().declare_token(self.keys.worker(self.worker_id))
 
-    def run(self, stop: threading.Event) -> None:
-        """The pull loop: lease, run, put; back off while there is no work or no orchestrator."""
-        ask = LeaseRequest(worker_id=self.worker_id, kinds=self.kinds, wait_s=LONG_POLL_S)
+    @property
+    def credit(self) -> int:
+        """How many trials to hold: about BATCH_S of work (1 until a trial was timed)."""
+        if self._trial_s is None:
+            return 1
+        return max(1, min(self.max_credit, int(BATCH_S / max(self._trial_s, 1e-6))))
+
+    def _should_ask(self) -> bool:
+        """Room below the low-water mark, and no lease query that may still bring work (one
+        that brought leases but waits on another shard does not count)."""
+        held = len(self._queue) + self._running
+        return held <= self.credit // 2 and self._open_gets - self._partial_gets == 0 \
+            and self._open_gets < 2
+
+    def _feed(self, stop: threading.Event) -> None:
+        """Lease loop: ask every shard with one query for the free credit; queue what comes."""
         idle = 0.0
         while not stop.is_set():
+            with self._cond:
+                while not stop.is_set() and not self._should_ask():
+                    self._cond.wait(0.5)
+                if stop.is_set():
+                    return
+                want = self.credit - len(self._queue) - self._running
+                self._open_gets += 1
+            ask = LeaseRequest(worker_id=self.worker_id, kinds=self.kinds, wait_s=LONG_POLL_S,
+                               max_trials=max(1, want))
+            got, answered, retry, partial = 0, False, 1.0, False
             try:
-                reply = request(self.session, self.keys.lease, ask, LeaseReply,
-                                timeout=LONG_POLL_S + 5.0)
-            except DexlabError as exc:
-                log.debug("no lease: %s", exc)
+                for r in self.session.get(self.keys.lease, payload=encode(ask),
+                                          timeout=LONG_POLL_S + 5.0,
+                                          target=zenoh.QueryTarget.ALL,
+                                          consolidation=zenoh.ConsolidationMode.NONE):
+                    answered = True
+                    if r.ok is None:
+                        log.debug("lease query failed: %s", r.err.payload.to_bytes()[:200])
+                        continue
+                    try:
+                        reply = decode(LeaseReply, r.ok.payload.to_bytes())
+                    except WireError as exc:
+                        log.warning("dropped a malformed lease reply: %s", exc)
+                        continue
+                    retry = min(retry, reply.retry_after_s)
+                    if reply.leases:
+                        got += len(reply.leases)
+                        with self._cond:
+                            self._queue.extend(reply.leases)
+                            if not partial:
+                                partial = True
+                                self._partial_gets += 1
+                            self._cond.notify_all()
+            except Exception as exc:  # the session is closing, or the router went away
+                log.debug("lease query raised: %s", exc)
+            finally:
+                with self._cond:
+                    self._open_gets -= 1
+                    self._partial_gets -= partial
+                    self._cond.notify_all()
+            if got:
+                idle = 0.0
+            elif not answered:  # no orchestrator: back off
                 stop.wait(min(1.0, 0.1 + idle))
                 idle = min(1.0, idle + 0.1)
-                continue
-            if reply.lease is None:
-                stop.wait(min(max(reply.retry_after_s, 0.01), 1.0))
-                continue
-            idle = 0.0
-            outcome = run_trial(self.executors, reply.lease, self.worker_id)
-            self.session.put(self.keys.trial_result(outcome.job_id, outcome.trial_id),
-                             encode(outcome))
-            self.trials_run += 1
+            else:
+                stop.wait(min(max(retry, 0.01), 1.0))
+
+    def run(self, stop: threading.Event) -> None:
+        """Run leased trials until stopped, putting outcomes in batches."""
+        feeders = [threading.Thread(target=self._feed, args=(stop,), daemon=True,
+                                    name=f"lease-feeder-{i}") for i in range(2)]
+        for t in feeders:
+            t.start()
+        done: list[TrialOutcome] = []
+        first_done = 0.0
+        try:
+            while not stop.is_set():
+                with self._cond:
+                    if not self._queue and not done:
+                        self._cond.wait(0.2)
+                    lease = self._queue.popleft() if self._queue else None
+                    self._running = int(lease is not None)
+                    if lease is not None and len(self._queue) <= self.credit // 2:
+                        self._cond.notify_all()  # below the low-water mark: ask for more
+                if lease is not None and lease.deadline > time.time():
+                    started = time.perf_counter()
+                    done.append(run_trial(self.executors, lease, self.worker_id))
+                    took = time.perf_counter() - started
+                    self._trial_s = took if self._trial_s is None else (
+                        0.8 * self._trial_s + 0.2 * took)
+                    first_done = first_done or time.monotonic()
+                with self._cond:
+                    self._running = 0
+                    empty = not self._queue
+                if done and (empty or time.monotonic() - first_done >= FLUSH_S
+                             or len(done) >= self.max_credit):
+                    self._put(done)
+                    done, first_done = [], 0.0
+        finally:
+            if done:
+                self._put(done)
+            with self._cond:
+                self._cond.notify_all()  # feeders see `stop`; one in a long poll ends with it
+
+    def _put(self, outcomes: list[TrialOutcome]) -> None:
+        """Put outcomes as one `TrialOutcomes` batch per job."""
+        by_job: dict[str, list[TrialOutcome]] = {}
+        for o in outcomes:
+            by_job.setdefault(o.job_id, []).append(o)
+        for job_id, batch in by_job.items():
+            self.session.put(self.keys.trial_results(job_id),
+                             encode(TrialOutcomes(job_id=job_id, outcomes=batch)))
+        self.trials_run += len(outcomes)
 
     def close(self) -> None:
         self._token.undeclare()

@@ -6,6 +6,7 @@ from orchestrator.learners.base import Ask, Learner, NewPrimitive, PartedLearner
 from orchestrator.learners.dmp import DmpDemonstrateLearner, DmpReproduceLearner
 from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.learners.novelty import NoveltyExploreLearner, SomCalibrateLearner
+from orchestrator.learners.null import NullLearner
 
 LEARNERS: dict[str, type[Learner]] = {
     "es_primitive": EsPrimitiveLearner,
@@ -14,6 +15,7 @@ LEARNERS: dict[str, type[Learner]] = {
     "dmp_reproduce": DmpReproduceLearner,
     "som_calibrate": SomCalibrateLearner,
     "novelty_explore": NoveltyExploreLearner,
+    "null": NullLearner,
 }
 
 __all__ = ["LEARNERS", "Ask", "Learner", "NewPrimitive", "PartedLearner"]

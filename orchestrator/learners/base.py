@@ -80,11 +80,14 @@ class PartedLearner(Protocol):
     """A learner whose state is a list of independent parts (an ES table's entries).
 
     ``state()`` is ``{**head, "parts": [part, ...]}``; `checkpoint` hands out only the parts
-    that changed, so the service rewrites one part per trial instead of the whole table (a
-    trial's checkpoint costs O(1), not O(parts)). `from_state` takes the assembled dict.
+    that changed, each without its growing history, plus the history values appended since,
+    so the service rewrites one part of constant size per trial instead of the whole table (a
+    trial's checkpoint costs O(1), not O(parts) nor O(generations)). `from_state` takes the
+    assembled dict, each part's history under ``"log"``.
     """
 
-    def checkpoint(self, full: bool) -> tuple[dict[str, Any], dict[int, dict[str, Any]]]:
+    def checkpoint(self, full: bool) -> tuple[dict[str, Any], dict[int, dict[str, Any]],
+                                              dict[int, list[Any]]]:
         """(the state without its parts, {index: state} of the parts changed since the last
-        call, or of every part when `full`)."""
+        call, or of every part when `full`, {index: log values appended since, or all})."""
         ...

@@ -93,7 +93,7 @@ class _Entry:
         self.verify_attempts = 0
         self.final: dict[str, Any] | None = None
         self.emitted = False
-        self._opt_state = optimizer.state()
+        self._logged = 0  # history values already handed to a checkpoint's log
 
     # asking ------------------------------------------------------------------------------
     def ask(self, noise: NoiseSpec) -> list[Ask]:
@@ -102,7 +102,6 @@ class _Entry:
             return []
         if self.phase == "search":
             xs = self.opt.ask()
-            self._opt_state = self.opt.state()
             names = [f"{self.key}-gen{self.opt.generation}-{k}" for k in range(len(xs))]
         else:
             xs = [self.opt.recommend()]
@@ -130,7 +129,6 @@ class _Entry:
         if not self.slots:
             xs = [np.asarray(x) for x in self.candidates]
             self.opt.tell(xs, [float("inf") if v is None else v for v in self.losses])
-            self._opt_state = self.opt.state()
             best = self.opt.best_loss
             self.history.append(-best if np.isfinite(best) else -DROP_PENALTY)
             if self.opt.stop():
@@ -200,13 +198,23 @@ class _Entry:
     # checkpoints -------------------------------------------------------------------------
     def state(self) -> dict[str, Any]:
         """Everything of the entry but its fixed scene and goal, as JSON."""
+        return {**self.part(), "history": self.history}
+
+    def log_tail(self, full: bool) -> list[float]:
+        """History values not yet handed to a checkpoint (all of them when `full`)."""
+        tail = self.history if full else self.history[self._logged:]
+        self._logged = len(self.history)
+        return list(tail)
+
+    def part(self) -> dict[str, Any]:
+        """The entry's state without its history: a checkpoint part of constant size."""
         return {
-            "opt": self._opt_state, "rng": rng_state(self.rng), "phase": self.phase,
+            "opt": self.opt.state(), "rng": rng_state(self.rng), "phase": self.phase,
             "candidates": self.candidates, "slots": self.slots,
             "losses": [None if v is None else (v if np.isfinite(v) else "inf")
                        for v in self.losses],
             "goal_vector": self.goal_vector, "hand_config": self.hand_config,
-            "history": self.history, "trials": self.trials,
+            "trials": self.trials,
             "verify_attempts": self.verify_attempts, "final": self.final,
             "emitted": self.emitted,
         }
@@ -214,7 +222,7 @@ class _Entry:
     @classmethod
     def from_state(cls, key: str, scene: EsScene, goal: EsGoal,
                    state: dict[str, Any]) -> _Entry:
-        """The entry `state()` described."""
+        """The entry `state()` described, or a checkpoint part with its history as its log."""
         entry = cls(key, scene, goal, restore_optimizer(state["opt"]),
                     rng_from_state(state["rng"]))
         entry.phase = state["phase"]
@@ -223,7 +231,8 @@ class _Entry:
         entry.losses = [None if v is None else float(v) for v in state["losses"]]
         entry.goal_vector = state["goal_vector"]
         entry.hand_config = state["hand_config"]
-        entry.history = list(state["history"])
+        entry.history = list(state.get("log", state.get("history", [])))
+        entry._logged = len(entry.history)
         entry.trials = state["trials"]
         entry.verify_attempts = state["verify_attempts"]
         entry.final = state["final"]
@@ -305,11 +314,15 @@ class _EsLearner:
         an entry (`PartedLearner`)."""
         return {"parts": [e.state() for e in self.entries]}
 
-    def checkpoint(self, full: bool) -> tuple[dict[str, Any], dict[int, dict[str, Any]]]:
-        """No state besides the entries; the entries changed since the last call (or all)."""
+    def checkpoint(self, full: bool) -> tuple[dict[str, Any], dict[int, dict[str, Any]],
+                                              dict[int, list[Any]]]:
+        """No state besides the entries; the entries changed since the last call (or all),
+        each without its history, and the history values appended since (or all)."""
         changed = range(len(self.entries)) if full else sorted(self._changed)
         self._changed = set()
-        return {}, {i: self.entries[i].state() for i in changed}
+        parts = {i: self.entries[i].part() for i in changed}
+        logs = {i: tail for i in changed if (tail := self.entries[i].log_tail(full))}
+        return {}, parts, logs
 
     @classmethod
     def required_primitives(cls, spec: JobSpec) -> list[str]:

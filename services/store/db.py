@@ -1,16 +1,20 @@
 """The primitive store's SQLite file (WAL): one row per primitive, its JSON and its index columns.
 
 Writes go through one connection under a lock; every reader thread gets its own connection, so
-lookups run concurrently with each other and with writes (WAL readers never block).
+lookups run concurrently with each other and with writes (WAL readers never block). The ES
+tables' lookup indexes live here too, so that every write updates them under the same lock.
 """
 
 from __future__ import annotations
 
 import sqlite3
 import threading
+from collections.abc import Sequence
 from pathlib import Path
 
+from schemas.es import EsPrimitiveData
 from schemas.store import Primitive
+from services.store.es_index import EsTableIndex
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS primitives (
@@ -33,6 +37,7 @@ class PrimitiveDB:
         self._wlock = threading.Lock()
         self._local = threading.local()
         self._readers: list[sqlite3.Connection] = []
+        self._es: dict[str, EsTableIndex] = {}
 
     def _connect(self) -> sqlite3.Connection:
         conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None,
@@ -53,15 +58,31 @@ class PrimitiveDB:
 
     def put(self, primitive: Primitive) -> bool:
         """Insert or replace; returns True when the id was new. Durable when it returns."""
+        return self.put_many([primitive])[0]
+
+    def put_many(self, primitives: Sequence[Primitive]) -> list[bool]:
+        """Insert or replace all in one transaction (all or none), in order; True where the id
+        was new. Durable when it returns."""
+        rows = [(p.id, p.kind, p.table, p.provenance.job_id, p.quality, p.provenance.created_at,
+                 p.model_dump_json()) for p in primitives]
         with self._wlock:
-            existed = self._write.execute("SELECT 1 FROM primitives WHERE id=?",
-                                          (primitive.id,)).fetchone() is not None
-            self._write.execute(
-                "INSERT OR REPLACE INTO primitives (id, kind, tbl, job_id, quality, created_at, "
-                "body) VALUES (?,?,?,?,?,?,?)",
-                (primitive.id, primitive.kind, primitive.table, primitive.provenance.job_id,
-                 primitive.quality, primitive.provenance.created_at, primitive.model_dump_json()))
-        return not existed
+            before: list[tuple[str, str] | None] = []
+            self._write.execute("BEGIN IMMEDIATE")
+            try:
+                for row in rows:
+                    before.append(self._write.execute("SELECT kind, tbl FROM primitives WHERE "
+                                                      "id=?", (row[0],)).fetchone())
+                    self._write.execute(
+                        "INSERT OR REPLACE INTO primitives (id, kind, tbl, job_id, quality, "
+                        "created_at, body) VALUES (?,?,?,?,?,?,?)", row)
+                self._write.execute("COMMIT")
+            except BaseException:
+                if self._write.in_transaction:
+                    self._write.execute("ROLLBACK")
+                raise
+            for p, old in zip(primitives, before, strict=True):
+                self._reindex(p.id, old, p)
+        return [old is None for old in before]
 
     def get(self, primitive_id: str) -> Primitive | None:
         row = self._reader().execute("SELECT body FROM primitives WHERE id=?",
@@ -84,8 +105,35 @@ class PrimitiveDB:
 
     def delete(self, primitive_id: str) -> bool:
         with self._wlock:
-            cur = self._write.execute("DELETE FROM primitives WHERE id=?", (primitive_id,))
-        return cur.rowcount > 0
+            old = self._write.execute("DELETE FROM primitives WHERE id=? RETURNING kind, tbl",
+                                      (primitive_id,)).fetchall()
+            self._reindex(primitive_id, old[0] if old else None, None)
+        return bool(old)
+
+    def es_index(self, table: str) -> EsTableIndex:
+        """The lookup index of ES table `table`, built from the file on first use (an empty
+        table's is not kept, so asking for unknown tables costs no memory)."""
+        found = self._es.get(table)
+        if found is not None:
+            return found
+        with self._wlock:
+            found = self._es.get(table)
+            if found is None:
+                bodies = self._write.execute("SELECT body FROM primitives WHERE kind='es' AND "
+                                             "tbl=?", (table,))
+                found = EsTableIndex(table, (Primitive.model_validate_json(b) for (b,) in bodies))
+                if len(found):
+                    self._es[table] = found
+        return found
+
+    def _reindex(self, primitive_id: str, old: tuple[str, str] | None,
+                 new: Primitive | None) -> None:
+        """Carry one committed write (old kind and table, new primitive) into the built
+        indexes; the caller holds the write lock."""
+        if old is not None and old[0] == "es" and old[1] in self._es:
+            self._es[old[1]].discard(primitive_id)
+        if new is not None and isinstance(new.data, EsPrimitiveData) and new.table in self._es:
+            self._es[new.table].put(new)
 
     def count(self) -> int:
         return self._reader().execute("SELECT COUNT(*) FROM primitives").fetchone()[0]

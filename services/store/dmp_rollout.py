@@ -10,6 +10,7 @@ from orchestrator.dmp import pose_rollout
 from orchestrator.learners.dmp import dmp_of
 from schemas.dmp import DmpPrimitiveData, DmpRolloutAnswer, DmpRolloutQuery
 from schemas.errors import ErrorCode
+from services.store.errors import LookupFailed
 
 if TYPE_CHECKING:
     from services.store.lookups import PrimitiveReader
@@ -20,8 +21,6 @@ def lookup_dmp_rollout(query: DmpRolloutQuery, reader: PrimitiveReader) -> DmpRo
 
     Raises `LookupFailed` for an unknown id or a primitive that is not a DMP.
     """
-    from services.store.lookups import LookupFailed  # lookups.py imports this module
-
     prim = reader.get(query.primitive_id)
     if prim is None:
         raise LookupFailed(f"no primitive {query.primitive_id!r} in the store",

@@ -11,14 +11,16 @@ rows j_p, j_q and the two nearest goals g_r, g_s give
 (i, j) multiplies the cell of the OTHER row and goal, so each neighbour weighs by the other's
 distance — linear interpolation, exact at the table's own entries.
 
-Tables hold at most 64 x 64 entries, so a numpy scan of the distances is cheaper than building
-a KD-tree (scipy) for each query; none is used.
+The store answers "es_table" from `es_index.EsTableIndex` (arrays kept per table, so a lookup
+costs the same at 24 and 100,000 entries); `interpolate` below is the brute-force statement of
+the same lookup over a list of entries, which that index is tested against, and both end in
+`blend`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from collections.abc import Collection, Sequence
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -31,9 +33,10 @@ from schemas.es import (
     EsNeighbour,
     EsPrimitiveData,
 )
+from services.store.errors import LookupFailed
 
 if TYPE_CHECKING:
-    from services.store.lookups import LookupFailed, PrimitiveReader
+    from services.store.lookups import PrimitiveReader
 
 def combine_commands(commands: Sequence[Sequence[float]], scales: Sequence[float]) -> list[float]:
     """x = sum_k s_k x_k: "new manipulations can be obtained by scaling and adding or
@@ -46,14 +49,40 @@ def combine_commands(commands: Sequence[Sequence[float]], scales: Sequence[float
     return (np.asarray(scales, dtype=float) @ stacked).tolist()
 
 
-def _failed(message: str, field: str, code: ErrorCode = ErrorCode.INVALID) -> LookupFailed:
-    """The store's `LookupFailed` (imported on use: lookups.py imports this module)."""
-    from services.store.lookups import LookupFailed
+class Cell(NamedTuple):
+    """One table entry of the 2 x 2 block: its command, distances and unnormalised weight."""
 
-    return LookupFailed(message, field=field, code=code)
+    primitive_id: str
+    command: Sequence[float]
+    config_distance: float
+    goal_distance: float
+    weight: float
 
 
-def _pair_weights(distances: np.ndarray) -> np.ndarray:
+def no_entries(table: str) -> LookupFailed:
+    """The failure of a lookup in a table that has no ES primitives."""
+    return LookupFailed(f"table {table!r} has no ES primitives; learn it with an es_table job",
+                        field="table", code=ErrorCode.NOT_FOUND)
+
+
+def check_dimensions(j_dims: Collection[int], x_dims: Collection[int], g_dims: Collection[int],
+                     hand_config: Sequence[float], goal: Sequence[float]) -> None:
+    """Raise `LookupFailed` naming the field when the table mixes entry lengths (`table`) or the
+    query's lengths do not fit the table's (`hand_config`, `goal`)."""
+    if len(j_dims) > 1 or len(x_dims) > 1 or len(g_dims) > 1:
+        raise LookupFailed(f"the table mixes entries of hand_config lengths {sorted(j_dims)}, "
+                           f"command lengths {sorted(x_dims)} and goal lengths "
+                           f"{sorted(g_dims)}; keep one hand per table", field="table")
+    (j_dim,), (g_dim,) = j_dims, g_dims
+    if len(hand_config) != j_dim:
+        raise LookupFailed(f"hand_config has {len(hand_config)} joint angles; this table's "
+                           f"configurations have {j_dim}", field="hand_config")
+    if len(goal) != g_dim:
+        raise LookupFailed(f"goal has {len(goal)} values; this table's goals are the {g_dim}-D "
+                           "pose change (x, y, z mm, azimuth, elevation, roll deg)", field="goal")
+
+
+def pair_weights(distances: np.ndarray) -> np.ndarray:
     """Linear-interpolation weights of one or two neighbours: each gets the other's distance
     over the sum (one neighbour: weight 1; two at distance 0: half each)."""
     if distances.size == 1:
@@ -76,22 +105,11 @@ def interpolate(entries: Sequence[tuple[str, EsPrimitiveData]], hand_config: Seq
     Raises `LookupFailed` naming the field when the query's dimensions do not fit the table.
     """
     if not entries:
-        raise _failed("the table has no ES primitives; learn it with an es_table job",
-                      field="table", code=ErrorCode.NOT_FOUND)
-    j_dims = {len(e.hand_config) for _, e in entries}
-    x_dims = {len(e.command) for _, e in entries}
-    g_dims = {len(e.goal) for _, e in entries}
-    if len(j_dims) > 1 or len(x_dims) > 1 or len(g_dims) > 1:
-        raise _failed(f"the table mixes entries of hand_config lengths {sorted(j_dims)}, "
-                      f"command lengths {sorted(x_dims)} and goal lengths "
-                      f"{sorted(g_dims)}; keep one hand per table", field="table")
-    (j_dim,), (g_dim,) = j_dims, g_dims
-    if len(hand_config) != j_dim:
-        raise _failed(f"hand_config has {len(hand_config)} joint angles; this table's "
-                      f"configurations have {j_dim}", field="hand_config")
-    if len(goal) != g_dim:
-        raise _failed(f"goal has {len(goal)} values; this table's goals are the {g_dim}-D "
-                      "pose change (x, y, z mm, azimuth, elevation, roll deg)", field="goal")
+        raise LookupFailed("the table has no ES primitives; learn it with an es_table job",
+                           field="table", code=ErrorCode.NOT_FOUND)
+    check_dimensions({len(e.hand_config) for _, e in entries},
+                     {len(e.command) for _, e in entries}, {len(e.goal) for _, e in entries},
+                     hand_config, goal)
 
     rows: dict[str, list[np.ndarray]] = {}
     cells: dict[tuple[str, tuple[float, ...]], tuple[str, EsPrimitiveData]] = {}
@@ -105,38 +123,40 @@ def interpolate(entries: Sequence[tuple[str, EsPrimitiveData]], hand_config: Seq
     row_j = np.array([np.mean(rows[r], axis=0) for r in row_keys])
     row_d = np.linalg.norm(row_j - np.asarray(hand_config, dtype=float), axis=1)
     near_rows = np.argsort(row_d, kind="stable")[:2]
-    row_w = _pair_weights(row_d[near_rows])
+    row_w = pair_weights(row_d[near_rows])
 
     chosen_rows = [row_keys[i] for i in near_rows]
     goals = list(dict.fromkeys(g for (r, g) in cells if r in chosen_rows))
     goal_d = np.linalg.norm(np.asarray(goals) - np.asarray(goal, dtype=float), axis=1)
     near_goals = np.argsort(goal_d, kind="stable")[:2]
-    goal_w = _pair_weights(goal_d[near_goals])
+    goal_w = pair_weights(goal_d[near_goals])
 
-    used: list[tuple[str, EsPrimitiveData, float, float, float]] = []
+    used: list[Cell] = []
     for ri, rw in zip(near_rows, row_w, strict=True):
         for gi, gw in zip(near_goals, goal_w, strict=True):
             cell = (row_keys[ri], goals[gi])
             if cell in cells:
                 pid, e = cells[cell]
-                used.append((pid, e, float(row_d[ri]), float(goal_d[gi]), float(rw * gw)))
-    weights = np.array([u[4] for u in used])
+                used.append(Cell(pid, e.command, float(row_d[ri]), float(goal_d[gi]),
+                                 float(rw * gw)))
+    return blend(used)
+
+
+def blend(used: Sequence[Cell]) -> EsLookupAnswer:
+    """x* from the present cells of the 2 x 2 block: weights renormalised to sum to 1, or shared
+    equally when every one is 0 (the query sits on a missing cell)."""
+    weights = np.array([u.weight for u in used])
     weights = weights / weights.sum() if weights.sum() > 0 else np.full(len(used), 1 / len(used))
-    command = combine_commands([u[1].command for u in used], weights.tolist())
-    neighbours = [EsNeighbour(primitive_id=pid, config_distance=dj, goal_distance=dg,
-                              weight=float(w))
-                  for (pid, _, dj, dg, _), w in zip(used, weights, strict=True)]
+    command = combine_commands([u.command for u in used], weights.tolist())
+    neighbours = [EsNeighbour(primitive_id=u.primitive_id, config_distance=u.config_distance,
+                              goal_distance=u.goal_distance, weight=float(w))
+                  for u, w in zip(used, weights, strict=True)]
     return EsLookupAnswer(command=command, neighbours=neighbours)
 
 
 def lookup_es_table(query: EsLookupQuery, reader: PrimitiveReader) -> EsLookupAnswer:
-    """The store's "es_table" lookup: interpolate the query's table (section 2.2)."""
-    entries = [(p.id, p.data) for p in reader.list(kind="es", table=query.table)
-               if isinstance(p.data, EsPrimitiveData)]
-    if not entries:
-        raise _failed(f"table {query.table!r} has no ES primitives; learn it with an "
-                      "es_table job", field="table", code=ErrorCode.NOT_FOUND)
-    return interpolate(entries, query.hand_config, query.goal)
+    """The store's "es_table" lookup: interpolate the query's table (section 2.2) from its index."""
+    return reader.es_index(query.table).lookup(query.hand_config, query.goal)
 
 
 def lookup_es_combine(query: EsCombineQuery, reader: PrimitiveReader) -> EsCombineAnswer:
@@ -145,13 +165,14 @@ def lookup_es_combine(query: EsCombineQuery, reader: PrimitiveReader) -> EsCombi
     for k, primitive_id in enumerate(query.primitive_ids):
         found = reader.get(primitive_id)
         if found is None or not isinstance(found.data, EsPrimitiveData):
-            raise _failed(f"no ES primitive {primitive_id!r} in the store",
-                          field=f"primitive_ids.{k}", code=ErrorCode.NOT_FOUND)
+            raise LookupFailed(f"no ES primitive {primitive_id!r} in the store",
+                               field=f"primitive_ids.{k}", code=ErrorCode.NOT_FOUND)
         parts.append(found.data)
     try:
         command = combine_commands([p.command for p in parts], query.scales)
         goal = combine_commands([p.goal for p in parts], query.scales)
     except ValueError as exc:
-        raise _failed(f"the primitives do not combine: {exc}", field="primitive_ids") from None
+        raise LookupFailed(f"the primitives do not combine: {exc}",
+                           field="primitive_ids") from None
     return EsCombineAnswer(command=command, goal=goal)
 

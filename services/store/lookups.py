@@ -9,29 +9,22 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Protocol
 
-from schemas.errors import Error, ErrorCode
 from schemas.store import LookupAnswer, LookupQuery, Primitive
 from services.store.dmp_rollout import lookup_dmp_rollout
+from services.store.es_index import EsTableIndex
 from services.store.es_lookup import lookup_es_combine, lookup_es_table
 from services.store.shape_match import lookup_push_primitives, lookup_shape_match
 
 
 class PrimitiveReader(Protocol):
-    """What a lookup may read: primitives by id or by kind/table."""
+    """What a lookup may read: primitives by id or by kind/table, and an ES table's index."""
 
     def get(self, primitive_id: str) -> Primitive | None: ...
 
     def list(self, kind: str | None = None, table: str | None = None,
              job_id: str | None = None, limit: int = 100_000) -> list[Primitive]: ...
 
-
-class LookupFailed(Exception):
-    """A lookup that cannot be answered; the store replies with its `Error`."""
-
-    def __init__(self, message: str, field: str | None = None,
-                 code: ErrorCode = ErrorCode.INVALID) -> None:
-        super().__init__(message)
-        self.error = Error(code=code, message=message, field=field)
+    def es_index(self, table: str) -> EsTableIndex: ...
 
 
 LookupHandler = Callable[[LookupQuery, PrimitiveReader], LookupAnswer]

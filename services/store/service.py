@@ -8,25 +8,41 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+from pydantic import Field, ValidationError
 
 from bus import DexlabError, payload_of, serve
+from schemas.base import Wire
 from schemas.codec import decode
 from schemas.errors import Error, ErrorCode
 from schemas.keys import Keys
 from schemas.store import (
     LOOKUP_QUERY,
+    MAX_BATCH,
+    MAX_BATCH_BYTES,
     DeleteQuery,
     DeleteReply,
     GetQuery,
     ListQuery,
+    LookupAnswer,
+    LookupManyReply,
+    LookupQuery,
     Primitive,
     PrimitiveList,
+    PutManyQuery,
+    PutManyReply,
     PutReply,
 )
 from services.store.db import PrimitiveDB
-from services.store.lookups import LOOKUPS, LookupFailed
+from services.store.errors import LookupFailed
+from services.store.lookups import LOOKUPS
 
 log = logging.getLogger(__name__)
+
+
+class _RawLookups(Wire):
+    """`LookupManyQuery` with its queries left unvalidated, so that each fails on its own."""
+
+    queries: list[Any] = Field(min_length=1, max_length=MAX_BATCH)
 
 
 class StoreService:
@@ -39,8 +55,9 @@ class StoreService:
         self._decls: list[Any] = []
 
     def start(self) -> StoreService:
-        handlers = {"put": self._put, "get": self._get, "list": self._list,
-                    "delete": self._delete, "lookup": self._lookup}
+        handlers = {"put": self._put, "put_many": self._put_many, "get": self._get,
+                    "list": self._list, "delete": self._delete, "lookup": self._lookup,
+                    "lookup_many": self._lookup_many}
         self._decls = [serve(self.session, self.keys.store(op), fn)
                        for op, fn in handlers.items()]
         self._decls.append(self.session.liveliness().declare_token(
@@ -56,6 +73,11 @@ class StoreService:
     def _put(self, query: zenoh.Query) -> PutReply:
         primitive = decode(Primitive, payload_of(query))
         return PutReply(id=primitive.id, created=self.db.put(primitive))
+
+    def _put_many(self, query: zenoh.Query) -> PutManyReply:
+        q = decode(PutManyQuery, payload_of(query), max_bytes=MAX_BATCH_BYTES)
+        return PutManyReply(ids=[p.id for p in q.primitives],
+                            created=self.db.put_many(q.primitives))
 
     def _get(self, query: zenoh.Query) -> Primitive:
         q = decode(GetQuery, payload_of(query))
@@ -73,16 +95,36 @@ class StoreService:
         q = decode(DeleteQuery, payload_of(query))
         return DeleteReply(id=q.id, deleted=self.db.delete(q.id))
 
-    def _lookup(self, query: zenoh.Query) -> Any:
+    def _lookup(self, query: zenoh.Query) -> LookupAnswer:
         q = decode(LOOKUP_QUERY, payload_of(query))
-        handler = LOOKUPS.get(q.method)
-        if handler is None:
-            raise DexlabError(Error(code=ErrorCode.INVALID, field="method",
-                                    message=f"the store has no lookup {q.method!r}"))
         try:
-            return handler(q, self.db)
+            return self._answer(q)
         except LookupFailed as exc:
             raise DexlabError(exc.error) from None
+
+    def _lookup_many(self, query: zenoh.Query) -> LookupManyReply:
+        batch = decode(_RawLookups, payload_of(query), max_bytes=MAX_BATCH_BYTES)
+        return LookupManyReply(answers=[self._answer_or_error(q) for q in batch.queries])
+
+    def _answer(self, q: LookupQuery) -> LookupAnswer:
+        """Run one lookup; raises `LookupFailed` when it cannot be answered."""
+        handler = LOOKUPS.get(q.method)
+        if handler is None:
+            raise LookupFailed(f"the store has no lookup {q.method!r}", field="method")
+        return handler(q, self.db)
+
+    def _answer_or_error(self, raw: Any) -> LookupAnswer | Error:
+        """One query of a batch: its answer, or the `Error` it alone gets (fields are named
+        within the query)."""
+        try:
+            return self._answer(LOOKUP_QUERY.validate_python(raw))
+        except ValidationError as exc:
+            return Error.from_validation(exc)
+        except LookupFailed as exc:
+            return exc.error
+        except Exception as exc:  # one query's bug must not cost the batch its other answers
+            log.exception("lookup of a batch failed")
+            return Error(code=ErrorCode.INTERNAL, message=f"{type(exc).__name__}: {exc}")
 
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:

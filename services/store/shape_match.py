@@ -21,6 +21,7 @@ from schemas.novelty import (
     ShapeMatchAnswer,
     ShapeMatchQuery,
 )
+from services.store.errors import LookupFailed
 
 if TYPE_CHECKING:
     from services.store.lookups import PrimitiveReader
@@ -42,8 +43,6 @@ def hu_distance(hu_a: np.ndarray, hu_b: np.ndarray) -> float:
 
 def lookup_shape_match(query: ShapeMatchQuery, reader: PrimitiveReader) -> ShapeMatchAnswer:
     """The stored shape nearest to the query's polygon (or Hu invariants), if under threshold."""
-    from services.store.lookups import LookupFailed  # lookups.py imports this module
-
     shapes = [p for p in reader.list(kind="shape", table=query.table)
               if isinstance(p.data, ShapeData)]
     scored: list[tuple[float, str]] = []
@@ -69,8 +68,6 @@ def lookup_shape_match(query: ShapeMatchQuery, reader: PrimitiveReader) -> Shape
 def lookup_push_primitives(query: PushPrimitivesQuery,
                            reader: PrimitiveReader) -> PushPrimitivesAnswer:
     """The push primitives the job that learned a shape stored for it."""
-    from services.store.lookups import LookupFailed
-
     shape = reader.get(query.shape_id)
     if shape is None:
         raise LookupFailed(f"no primitive {query.shape_id!r} in the store", field="shape_id",

@@ -6,6 +6,7 @@ from workers.executors.base import Executor, StepBudgetExceeded, TrialFailed
 from workers.executors.dmp import DmpDemoExecutor, DmpExecExecutor
 from workers.executors.es import EsTrialExecutor
 from workers.executors.novelty import NoveltyPushExecutor, SomBabbleExecutor
+from workers.executors.null import NullExecutor
 
 EXECUTORS: dict[str, type[Executor]] = {
     "es_trial": EsTrialExecutor,
@@ -13,6 +14,7 @@ EXECUTORS: dict[str, type[Executor]] = {
     "dmp_exec": DmpExecExecutor,
     "som_babble": SomBabbleExecutor,
     "novelty_push": NoveltyPushExecutor,
+    "null": NullExecutor,
 }
 
 __all__ = ["EXECUTORS", "Executor", "StepBudgetExceeded", "TrialFailed"]

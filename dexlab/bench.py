@@ -1,0 +1,174 @@
+"""`dexlab bench dispatch`: what one orchestrator (or N shards) can feed, measured on this machine.
+
+In the spirit of Ray's microbenchmarks: a whole stack (router, orchestrator shards, store,
+recorder as processes) and `null` workers, whose trials return at once, so every second of CPU
+the services spend is dispatch cost. For 1, 2, 4 and 8 workers it prints counted trials/s, the
+orchestrator's CPU per counted trial and the lease round trip seen by a probe worker; then one
+trial's synchronous round trip, and one real `es_trial` executor's time per trial, measured in
+the same run, so `feed_ratio` (how many real ES workers one orchestrator can feed) compares two
+figures from one machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bus import request
+from client import Client
+from schemas.codec import encode
+from schemas.null import NullJob, NullTrialRequest
+from schemas.trials import LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
+from services.stack import Stack
+from workers.executors.null import NullExecutor
+
+TICK_S = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (from /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK_S
+
+
+@dataclass
+class RunFigures:
+    """One load run: `workers` null workers on one job of `trials` trials."""
+
+    workers: int
+    trials: int
+    trials_per_s: float
+    orchestrator_cpu_ms_per_trial: float
+    router_cpu_ms_per_trial: float
+    recorder_cpu_ms_per_trial: float
+    lease_p50_ms: float
+    lease_p99_ms: float
+
+
+def _probe(dx: Client, stop: threading.Event, rtts: list[float]) -> None:
+    """A slow extra worker: leases one trial every 20 ms, times the round trip, answers it."""
+    ex = NullExecutor()
+    ask = LeaseRequest(worker_id="bench-probe", kinds=["null"], max_trials=1)
+    token = dx.session.liveliness().declare_token(dx.keys.worker("bench-probe"))
+    try:
+        while not stop.wait(0.02):
+            t0 = time.perf_counter()
+            try:
+                reply = request(dx.session, dx.keys.lease, ask, LeaseReply, timeout=5.0)
+            except Exception:
+                continue
+            rtts.append(time.perf_counter() - t0)
+            for lease in reply.leases:
+                assert isinstance(lease.request, NullTrialRequest)
+                outcome = TrialOutcome(job_id=lease.job_id, trial_id=lease.trial_id,
+                                       worker_id="bench-probe", attempt=lease.attempt,
+                                       result=ex.run(lease.request))
+                dx.session.put(dx.keys.trial_results(lease.job_id),
+                               encode(TrialOutcomes(job_id=lease.job_id, outcomes=[outcome])))
+    finally:
+        token.undeclare()
+
+
+def _pids(st: Stack, prefix: str) -> list[int]:
+    return [p.pid for name, p in st.procs.items() if name.startswith(prefix)]
+
+
+def load_run(workers: int, trials: int, shards: int, port: int) -> RunFigures:
+    """Counted trials/s and CPU per trial of the services with `workers` null workers."""
+    with tempfile.TemporaryDirectory() as d, Stack(
+            Path(d), f"tcp/127.0.0.1:{port}", workers=0, orchestrators=shards,
+            router_in_process=False) as st, Client(connect=st.endpoint, timeout=30) as dx:
+        for _ in range(workers):
+            st.start_worker(kinds=["null"])
+        st.wait_ready(timeout=60, workers=workers)
+        dx.submit(NullJob(trials=200, width=64)).wait(timeout=60)  # warm every process
+        services = {name: _pids(st, name) for name in ("orchestrator", "router", "recorder")}
+        before = {n: sum(cpu_s(p) for p in pids) for n, pids in services.items()}
+        rtts: list[float] = []
+        stop = threading.Event()
+        probe = threading.Thread(target=_probe, args=(dx, stop, rtts), daemon=True)
+        t0 = time.perf_counter()
+        probe.start()
+        status = dx.submit(NullJob(trials=trials, width=1024, lease_s=60)).wait(timeout=600)
+        wall = time.perf_counter() - t0
+        stop.set()
+        probe.join(timeout=10)
+        used = {n: sum(cpu_s(p) for p in pids) - before[n] for n, pids in services.items()}
+    counted = status.trials_done + status.trials_failed
+    rtts.sort()
+    return RunFigures(
+        workers=workers, trials=counted, trials_per_s=counted / wall,
+        orchestrator_cpu_ms_per_trial=used["orchestrator"] * 1e3 / counted,
+        router_cpu_ms_per_trial=used["router"] * 1e3 / counted,
+        recorder_cpu_ms_per_trial=used["recorder"] * 1e3 / counted,
+        lease_p50_ms=rtts[len(rtts) // 2] * 1e3 if rtts else float("nan"),
+        lease_p99_ms=rtts[int(len(rtts) * 0.99)] * 1e3 if rtts else float("nan"))
+
+
+def sync_round_trip_ms(port: int, trials: int = 200) -> float:
+    """One trial at a time (width 1, one worker): lease, run, result, tell, ask, lease."""
+    with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
+                                                   workers=1) as st, \
+            Client(connect=st.endpoint, timeout=30) as dx:
+        dx.submit(NullJob(trials=20, width=1)).wait(timeout=60)
+        t0 = time.perf_counter()
+        dx.submit(NullJob(trials=trials, width=1)).wait(timeout=300)
+        return (time.perf_counter() - t0) * 1e3 / trials
+
+
+def es_trial_ms(trials: int = 200) -> float:
+    """Median wall time of one real `es_trial`: random commands of up to 0.1 rad from the
+    cached grasp of the default box, as `bench/bench_es_worker.py` times them (warm)."""
+    import numpy as np
+
+    from schemas.es import EsTrialRequest
+    from workers.executors.es import EsTrialExecutor
+
+    ex = EsTrialExecutor()
+    ex.run(EsTrialRequest())  # compile and grasp once, as a warm worker has
+    rng = np.random.default_rng(0)
+    times = []
+    for seed in range(trials):
+        req = EsTrialRequest(command=rng.uniform(-0.1, 0.1, 6).tolist(), seed=seed)
+        t0 = time.perf_counter()
+        ex.run(req)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3
+
+
+def dispatch(workers: list[int], trials: int, shards: int, port: int,
+             as_json: bool) -> dict[str, Any]:
+    """Run every measurement, print a table, and return (and with `as_json` print) the
+    summary."""
+    runs = []
+    print(f"dispatch with {shards} orchestrator shard(s), null workers, {trials} trials a run",
+          flush=True)
+    print(f"{'workers':>7} {'trials/s':>9} {'orch ms/trial':>13} {'router':>7} {'recorder':>8} "
+          f"{'lease p50':>9} {'p99 ms':>7}", flush=True)
+    for i, n in enumerate(workers):
+        r = load_run(n, trials, shards, port + i)
+        runs.append(r)
+        print(f"{r.workers:>7} {r.trials_per_s:>9.0f} {r.orchestrator_cpu_ms_per_trial:>13.3f} "
+              f"{r.router_cpu_ms_per_trial:>7.3f} {r.recorder_cpu_ms_per_trial:>8.3f} "
+              f"{r.lease_p50_ms:>9.2f} {r.lease_p99_ms:>7.2f}", flush=True)
+    sync_ms = sync_round_trip_ms(port + len(workers))
+    es_ms = es_trial_ms()
+    best = max(runs, key=lambda r: r.trials_per_s)
+    cpu = best.orchestrator_cpu_ms_per_trial
+    summary = {"shards": shards, "trials_per_s": best.trials_per_s,
+               "orchestrator_cpu_ms_per_trial": cpu, "es_trial_ms": es_ms,
+               "feed_ratio": es_ms / cpu, "sync_round_trip_ms": sync_ms,
+               "runs": [r.__dict__ for r in runs]}
+    print(f"one trial's synchronous round trip: {sync_ms:.2f} ms")
+    print(f"one real es_trial: {es_ms:.2f} ms; feed ratio (es_trial / orchestrator CPU per "
+          f"trial): {es_ms / cpu:.1f}")
+    if as_json:
+        print(json.dumps(summary))
+    return summary

@@ -1,0 +1,415 @@
+"""The job driver: owns the active jobs and their learners, and tells them results in batches.
+
+Result batches from the workers wait in an inbox; one driver thread takes everything that has
+arrived, checks each outcome against its live lease, tells the learners, asks their next
+trials, checkpoints what changed and records the lease attempts granted since, all in one
+SQLite transaction (group commit), then publishes and hands the new trials to parked workers.
+The lease path (orchestrator.leases) only touches the scheduler, so it never waits for this.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from bus import DexlabError, request
+from orchestrator.jobdb import JobDB, JobRow
+from orchestrator.learners import LEARNERS, Learner, PartedLearner
+from orchestrator.scheduler import Scheduler
+from schemas.codec import encode
+from schemas.errors import Error, ErrorCode
+from schemas.jobs import JOB_SPEC, JobEvent, JobSpec, JobState, Progress
+from schemas.keys import Keys
+from schemas.store import Primitive, Provenance, PutReply
+from schemas.trials import TrialOutcome, TrialResult
+
+log = logging.getLogger(__name__)
+
+Concluded = tuple[str, TrialResult | None, str | None, str | None]
+"""(trial id, result or None, error, worker id) of one counted trial."""
+
+
+@dataclass
+class DriverConfig:
+    """Limits and timings of the driver; defaults suit one machine."""
+
+    max_attempts: int = 5
+    max_active_jobs: int = 1000
+    max_queued_trials: int = 200_000
+    max_inbox: int = 100_000
+    worker_grace_s: float = 1.5
+    store_timeout_s: float = 5.0
+    tick_s: float = 0.05
+    commit_window_s: float = 0.0
+
+
+@dataclass
+class ActiveJob:
+    """A running job in memory: its learner and its counters."""
+
+    row_id: str
+    spec: Any
+    learner: Learner
+    seq: int = 0
+    event_seq: int = 0
+    trials_done: int = 0
+    trials_failed: int = 0
+    consecutive_failures: int = 0
+    finishing: bool = False
+    parts_synced: bool = False  # the stored checkpoint parts match the learner's last write
+
+
+class JobDriver:
+    """Jobs, learners and their SQLite state; every learner call happens under `lock`."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, db: JobDB, sched: Scheduler,
+                 wake_leases: Callable[[], None], cfg: DriverConfig) -> None:
+        self.session = session
+        self.keys = keys
+        self.db = db
+        self.sched = sched
+        self.wake_leases = wake_leases
+        self.cfg = cfg
+        self.active: dict[str, ActiveJob] = {}
+        self.lock = threading.RLock()
+        self._outgoing: list[tuple[str, bytes]] = []
+        self._inbox: deque[TrialOutcome] = deque()
+        self._cond = threading.Condition()
+        self._dropped = 0
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._run, name="job-driver", daemon=True),
+                         threading.Thread(target=self._outbox_loop, name="job-outbox",
+                                          daemon=True)]
+        self._dead_since: dict[str, float] = {}
+        self.alive: set[str] = set()
+
+    # lifecycle --------------------------------------------------------------------------
+    def start(self) -> None:
+        """Resume every unfinished job from its checkpoint, then start the driver threads."""
+        with self.lock:
+            for row in self.db.jobs(states=(JobState.QUEUED, JobState.RUNNING), limit=10**9):
+                self._resume(row)
+            self._flush()
+        for t in self._threads:
+            t.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        for t in self._threads:
+            if t.is_alive():
+                t.join(timeout=5)
+
+    def _resume(self, row: JobRow) -> None:
+        try:
+            spec = JOB_SPEC.validate_python(row.spec)
+            learner = LEARNERS[row.kind].from_state(spec, self.db.checkpoint(row))
+        except Exception as exc:
+            with self.db.transaction() as c:
+                self.db.update_job(c, row.id, state=JobState.FAILED,
+                                   error=f"could not resume from checkpoint: {exc}")
+            return
+        job = ActiveJob(row.id, spec, learner, trials_done=row.trials_done,
+                        trials_failed=row.trials_failed,
+                        consecutive_failures=row.consecutive_failures, event_seq=row.event_seq)
+        job.seq = self.db.trial_count(row.id)
+        pending = self.db.trials(row.id, state="pending")
+        self.sched.add_job(row.id, spec.lease_s)
+        self.sched.add(row.id, [(t.trial_id, t.kind, t.request) for t in pending],
+                       attempts={t.trial_id: t.attempts for t in pending})
+        self.active[row.id] = job
+        job.finishing = learner.done
+        self._commit({row.id: []})
+
+    # submit and cancel ------------------------------------------------------------------
+    def submit(self, job_id: str, spec: JobSpec, learner: Learner) -> None:
+        """Start a job whose learner the caller created (outside the lock: it may be slow)."""
+        with self.lock:
+            if len(self.active) >= self.cfg.max_active_jobs:
+                raise DexlabError(Error(code=ErrorCode.LIMIT, message=(
+                    f"{len(self.active)} jobs are active, the limit is "
+                    f"{self.cfg.max_active_jobs}: wait for some to finish or cancel them")))
+            queued = self.sched.queued_total()
+            if queued >= self.cfg.max_queued_trials:
+                raise DexlabError(Error(code=ErrorCode.LIMIT, message=(
+                    f"{queued} trials are queued, the limit is "
+                    f"{self.cfg.max_queued_trials}: add workers or wait")))
+            job = ActiveJob(job_id, spec, learner)
+            self.active[job_id] = job
+            self.sched.add_job(job_id, spec.lease_s)
+            with self.db.transaction() as c:
+                self.db.insert_job(c, job_id, spec.kind, spec.name, spec.model_dump(mode="json"),
+                                   JobState.RUNNING)
+                self._event(job, "submitted", JobState.RUNNING, message=spec.kind)
+            self._commit({job_id: []})
+
+    def cancel(self, job_id: str) -> bool:
+        """End an active job as cancelled; False when it is not active here."""
+        with self.lock:
+            job = self.active.get(job_id)
+            if job is None:
+                return False
+            self._end(job, JobState.CANCELLED, "cancelled by request")
+            self._flush()
+            return True
+
+    # results ----------------------------------------------------------------------------
+    def offer(self, outcomes: list[TrialOutcome]) -> None:
+        """Queue a worker's batch for the driver (called from zenoh's subscriber thread)."""
+        with self._cond:
+            if len(self._inbox) + len(outcomes) > self.cfg.max_inbox:
+                self._dropped += len(outcomes)  # their leases expire and are re-issued
+                log.warning("inbox full: dropped %d outcomes so far", self._dropped)
+                return
+            self._inbox.extend(outcomes)
+            self._cond.notify()
+
+    def _run(self) -> None:
+        next_tick = 0.0
+        while not self._stop.is_set():
+            with self._cond:
+                if not self._inbox:
+                    self._cond.wait(timeout=max(0.0, next_tick - time.time()))
+                if self._inbox and self.cfg.commit_window_s > 0:
+                    self._cond.wait(timeout=self.cfg.commit_window_s)  # let a group gather
+                batch = list(self._inbox)
+                self._inbox.clear()
+            try:
+                if batch:
+                    self._process(batch)
+                if time.time() >= next_tick:
+                    self._tick(time.time())
+                    next_tick = time.time() + self.cfg.tick_s
+            except Exception:
+                log.error("job driver step failed: %s", traceback.format_exc())
+
+    def _process(self, batch: list[TrialOutcome]) -> None:
+        """Count the outcomes that come from live leases, then commit them as one group."""
+        with self.lock:
+            by_job: dict[str, list[Concluded]] = {}
+            for o in batch:
+                job = self.active.get(o.job_id)
+                kind = job and self.sched.accept(o.job_id, o.trial_id, o.worker_id, o.attempt)
+                if not kind:
+                    continue  # unknown, finished, duplicate or a revoked lease's late result
+                result, error = o.result, o.error
+                if result is not None and result.kind != kind:
+                    result, error = None, "result kind does not match the request"
+                by_job.setdefault(o.job_id, []).append((o.trial_id, result, error, o.worker_id))
+            if by_job:
+                self._commit(by_job)
+
+    def _commit(self, by_job: dict[str, list[Concluded]]) -> None:
+        """One transaction: tell each job its outcomes, pump it, record granted leases.
+
+        The new trials are handed to parked workers just before COMMIT, so the lease round
+        trip overlaps the write. That is safe: if this transaction is lost, the restarted job
+        re-asks the same trials (learners are pure and seeded) and a result for a trial it does
+        not know is dropped; only results told in a committed transaction ever count.
+        """
+        with self.db.transaction() as c:
+            granted = self.sched.take_granted()
+            if granted:
+                self.db.record_leases(c, [(a, w, j, t) for j, t, a, w in granted])
+            rows: list[tuple[str, str | None, str | None, str, str]] = []
+            for job_id, items in by_job.items():
+                job = self.active.get(job_id)
+                if job is None:
+                    continue
+                rows += [("failed" if r is None else "done", w, e, job_id, t)
+                         for t, r, e, w in items]
+                if self._tell(c, job, items) and (trials := self._pump(c, job)):
+                    self.sched.add(job_id, trials)
+            self.db.conclude_trials(c, rows)
+            self.wake_leases()
+        self._flush()
+
+    def _tell(self, c: Any, job: ActiveJob, items: list[Concluded]) -> bool:
+        """Tell the learner each outcome; False when that ended the job (failed)."""
+        for trial_id, result, error, _worker in items:
+            if result is None:
+                job.trials_failed += 1
+                job.consecutive_failures += 1
+            else:
+                job.trials_done += 1
+                job.consecutive_failures = 0
+            try:
+                job.learner.tell(trial_id, result, error)
+            except Exception as exc:
+                log.error("learner of %s failed: %s", job.row_id, traceback.format_exc())
+                self._end(job, JobState.FAILED, f"learner error: {type(exc).__name__}: {exc}", c)
+                return False
+            if job.consecutive_failures >= job.spec.max_consecutive_failures:
+                self._end(job, JobState.FAILED, (f"{job.consecutive_failures} trials failed in a "
+                                                 f"row; the last one: {error}"), c)
+                return False
+        return True
+
+    def _pump(self, c: Any, job: ActiveJob) -> list[tuple[str, str, str]]:
+        """Ask the learner for trials, store its primitives, checkpoint; inside a transaction.
+        Returns the new trials `(id, kind, request JSON)` to queue once committed."""
+        try:
+            asks = job.learner.ask()
+            primitives = job.learner.take_primitives()
+            progress = job.learner.progress()
+            done = job.learner.done
+        except Exception as exc:
+            log.error("learner of %s failed: %s", job.row_id, traceback.format_exc())
+            self._end(job, JobState.FAILED, f"learner error: {type(exc).__name__}: {exc}", c)
+            return []
+        budget = job.spec.trial_step_budget
+        new: list[tuple[str, str, str]] = []
+        rows: list[tuple[str, str, str, str, int]] = []
+        issued: list[str] = []
+        for ask in asks:
+            job.seq += 1
+            req = ask.request
+            if req.step_budget > budget:  # the job's budget caps every trial it asks for
+                req = req.model_copy(update={"step_budget": budget})
+            body = req.model_dump_json()
+            new.append((ask.key, req.kind, body))
+            rows.append((job.row_id, ask.key, req.kind, body, job.seq))
+            issued.append(f'{{"trial_id":{json.dumps(ask.key)},"seq":{job.seq},'
+                          f'"request":{body}}}')
+        if rows:
+            self.db.insert_trials(c, rows)
+            self._outgoing.append((self.keys.trial_requests(job.row_id), (
+                f'{{"job_id":{json.dumps(job.row_id)},"trials":[{",".join(issued)}]}}'
+            ).encode()))
+        for prim in primitives:
+            record = Primitive(
+                id=f"{job.row_id}.{prim.key}", table=prim.table, quality=prim.quality,
+                provenance=Provenance(job_id=job.row_id, job_kind=job.spec.kind,
+                                      settings=job.spec.model_dump(mode="json"),
+                                      created_at=time.time()),
+                data=prim.data)
+            self.db.add_outbox(c, record.id, job.row_id, record.model_dump_json())
+            self._event(job, "primitive", JobState.RUNNING, progress,
+                        message=record.id, data={"primitive_id": record.id})
+        stalled = not done and not asks and self.sched.open_trials(job.row_id) == 0
+        self._event(job, "progress", JobState.RUNNING, progress)
+        fields: dict[str, Any] = dict(checkpoint=self._checkpoint(c, job),
+                                      progress=progress.model_dump(),
+                                      trials_done=job.trials_done, trials_failed=job.trials_failed,
+                                      consecutive_failures=job.consecutive_failures,
+                                      event_seq=job.event_seq)
+        if done and not job.finishing:
+            job.finishing = True
+            fields["result"] = job.learner.result()
+        self.db.update_job(c, job.row_id, **fields)
+        if stalled:
+            self._end(job, JobState.FAILED, "the learner asked for no trial and waits for none", c)
+            return []
+        return new
+
+    def _checkpoint(self, c: Any, job: ActiveJob) -> dict[str, Any]:
+        """The learner's state for its job row. A parted learner's changed parts go to rows of
+        their own and their new history values to log rows (everything after a write that did
+        not commit), and the job row gets the rest."""
+        learner = job.learner
+        if not isinstance(learner, PartedLearner):
+            return learner.state()
+        full = not job.parts_synced
+        head, parts, logs = learner.checkpoint(full=full)
+        job.parts_synced = False
+        self.db.put_parts(c, job.row_id, parts)
+        self.db.append_logs(c, job.row_id, logs, full)
+        self.db.after_commit(lambda: setattr(job, "parts_synced", True))
+        return head
+
+    def _end(self, job: ActiveJob, state: JobState, message: str, c: Any = None) -> None:
+        """Finish a job (done, failed or cancelled): persist, announce, drop its leases."""
+        self.sched.remove_job(job.row_id)
+        self.active.pop(job.row_id, None)
+        fields: dict[str, Any] = {"state": state, "event_seq": job.event_seq + 1,
+                                  "trials_done": job.trials_done,
+                                  "trials_failed": job.trials_failed}
+        if state != JobState.DONE:
+            fields["error"] = message
+        if c is None:
+            with self.db.transaction() as c2:
+                self.db.update_job(c2, job.row_id, **fields)
+        else:
+            self.db.update_job(c, job.row_id, **fields)
+        kind = {JobState.DONE: "done", JobState.FAILED: "failed"}.get(state, "cancelled")
+        self._event(job, kind, state, job.learner.progress() if state == JobState.DONE else None,
+                    message=message)
+
+    def _event(self, job: ActiveJob, kind: str, state: JobState,
+               progress: Progress | None = None, message: str = "",
+               data: dict[str, Any] | None = None) -> None:
+        job.event_seq += 1
+        event = JobEvent(job_id=job.row_id, seq=job.event_seq, type=kind, state=state,
+                         progress=progress or Progress(), message=message, time=time.time(),
+                         data=data)
+        self._outgoing.append((self.keys.job_events(job.row_id), encode(event)))
+
+    def _flush(self) -> None:
+        """Hand new trials to parked workers, then publish what the last change produced."""
+        self.wake_leases()
+        out, self._outgoing = self._outgoing, []
+        for key, body in out:
+            self.session.put(key, body)
+
+    # workers ----------------------------------------------------------------------------
+    def worker_changed(self, worker_id: str, alive: bool) -> None:
+        """A worker's liveliness token appeared or went (its leases go after a grace period:
+        a router restart drops every token for a moment)."""
+        with self._cond:
+            if alive:
+                self.alive.add(worker_id)
+                self._dead_since.pop(worker_id, None)
+            else:
+                self.alive.discard(worker_id)
+                self._dead_since[worker_id] = time.time()
+
+    # background -------------------------------------------------------------------------
+    def _tick(self, now: float) -> None:
+        """Re-issue expired and dead workers' leases, fail trials out of attempts, finish
+        jobs whose primitives are all stored, and record leases granted while idle."""
+        with self._cond:
+            gone = [w for w, t in self._dead_since.items() if now - t >= self.cfg.worker_grace_s]
+            for w in gone:
+                del self._dead_since[w]
+        lost = self.sched.expire(now)
+        for w in gone:
+            lost += self.sched.release_worker(w)
+        with self.lock:
+            failed: dict[str, list[Concluded]] = {}
+            for job_id, trial_id, attempts in lost:
+                if job_id in self.active and attempts >= self.cfg.max_attempts:
+                    self.sched.close(job_id, trial_id)
+                    failed.setdefault(job_id, []).append((trial_id, None, (
+                        f"lost {self.cfg.max_attempts} leases (dead or frozen workers)"), None))
+            finishing = [j for j in self.active.values() if j.finishing]
+            for job in finishing:
+                if self.db.outbox_count(job.row_id) == 0:
+                    self._end(job, JobState.DONE, "done")
+            if failed or self.sched.granted_unrecorded:
+                self._commit(failed)
+            else:
+                self._flush()
+
+    def _outbox_loop(self) -> None:
+        """Write learned primitives to the store; keep them in the outbox until acknowledged."""
+        while not self._stop.wait(self.cfg.tick_s):
+            for primitive_id, _job_id, payload in self.db.outbox():
+                try:
+                    request(self.session, self.keys.store("put"),
+                            Primitive.model_validate_json(payload), PutReply,
+                            timeout=self.cfg.store_timeout_s)
+                except DexlabError as exc:
+                    log.warning("store put of %s failed (%s); will retry", primitive_id, exc)
+                    self._stop.wait(1.0)
+                    break
+                self.db.remove_outbox(primitive_id)

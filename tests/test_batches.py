@@ -1,0 +1,197 @@
+"""Batched dispatch keeps the delivery promise: a trial is counted once, from its live lease.
+
+The test plays a worker on the real bus (a session with a liveliness token, leasing batches and
+putting result batches), so it can hold a batch, die with it, or send forged and late results;
+the orchestrator, router and store are real processes or an in-process `Orchestrator`.
+"""
+
+from __future__ import annotations
+
+import signal
+import sqlite3
+import time
+from pathlib import Path
+
+import pytest
+
+from bus import open_session, request
+from client import Client, DexlabError
+from orchestrator.driver import DriverConfig
+from orchestrator.service import Orchestrator, OrchestratorConfig
+from orchestrator.shards import Shard
+from schemas.codec import encode
+from schemas.errors import ErrorCode
+from schemas.keys import Keys
+from schemas.null import NullJob, NullTrialResult
+from schemas.trials import Lease, LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
+from services.stack import Stack
+from tests.test_faults import until
+
+
+class PlayedWorker:
+    """A worker played by the test: leases batches and puts what the test decides."""
+
+    def __init__(self, endpoint: str, keys: Keys, name: str) -> None:
+        self.session = open_session(endpoint)
+        self.keys = keys
+        self.name = name
+        self.token = self.session.liveliness().declare_token(keys.worker(name))
+
+    def lease(self, n: int, wait_s: float = 0.0) -> list[Lease]:
+        ask = LeaseRequest(worker_id=self.name, kinds=["null"], max_trials=n, wait_s=wait_s)
+        return request(self.session, self.keys.lease, ask, LeaseReply, timeout=10).leases
+
+    def outcome(self, lease: Lease, **override) -> TrialOutcome:
+        fields = dict(job_id=lease.job_id, trial_id=lease.trial_id, worker_id=self.name,
+                      attempt=lease.attempt, result=NullTrialResult(echo=lease.request.seed))
+        return TrialOutcome(**{**fields, **override})
+
+    def put(self, outcomes: list[TrialOutcome]) -> None:
+        job_id = outcomes[0].job_id
+        self.session.put(self.keys.trial_results(job_id),
+                         encode(TrialOutcomes(job_id=job_id, outcomes=outcomes)))
+
+    def die(self) -> None:
+        self.token.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def services(tmp_path: Path, endpoint: str):
+    """Router and store processes; the test starts orchestrators in-process."""
+    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/batch")
+    st.start_router()
+    st.start_store()
+    session = open_session(endpoint)
+    made: list[Orchestrator] = []
+
+    def orchestrator(**driver) -> Orchestrator:
+        cfg = OrchestratorConfig(data_dir=st.data_dir, keys=st.keys,
+                                 driver=DriverConfig(**{"worker_grace_s": 0.2, **driver}))
+        made.append(Orchestrator(session, cfg).start())
+        return made[-1]
+
+    yield st, orchestrator
+    for orch in made:
+        orch.stop()
+    session.close()
+    st.stop()
+
+
+def counted(data_dir: Path, job_id: str, db: str = "orchestrator.sqlite") -> dict[str, int]:
+    """Trials of a job by state, from the orchestrator's SQLite."""
+    with sqlite3.connect(data_dir / db) as c:
+        return dict(c.execute("SELECT state, COUNT(*) FROM trials WHERE job_id=? GROUP BY state",
+                              (job_id,)).fetchall())
+
+
+def test_a_batch_counts_each_trial_once_and_only_from_its_live_lease(services):
+    st, orchestrator = services
+    orchestrator()
+    with Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        job = dx.submit(NullJob(trials=8, width=8))
+        w = PlayedWorker(st.endpoint, st.keys, "w1")
+        leases = w.lease(8)
+        assert len(leases) == 8 and len({le.trial_id for le in leases}) == 8
+        assert w.lease(8) == []  # all eight are out on lease
+        forged = [w.outcome(leases[0], attempt=2), w.outcome(leases[1], worker_id="w-other"),
+                  w.outcome(leases[2], result=None, error="x", job_id=job.id, attempt=0)]
+        w.put(forged)
+        time.sleep(0.3)
+        assert job.status().trials_done + job.status().trials_failed == 0
+        good = [w.outcome(le) for le in leases]
+        w.put([*good[:3], *good[:3]])  # duplicates inside one batch
+        w.put(good)  # and again, with the rest
+        status = job.wait(timeout=30)
+        w.put(good)  # after the end: nothing more is counted
+        time.sleep(0.3)
+        status = job.status()
+        assert status.state == "done" and status.trials_done == 8 and status.trials_failed == 0
+        assert status.result == {"trials": 8, "failed": 0}
+        assert counted(st.data_dir, job.id) == {"done": 8}
+        w.die()
+
+
+def test_a_worker_that_dies_holding_a_batch_has_every_trial_reissued(services):
+    st, orchestrator = services
+    orchestrator()
+    with Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        job = dx.submit(NullJob(trials=6, width=6))
+        w1 = PlayedWorker(st.endpoint, st.keys, "w1")
+        held = w1.lease(6)
+        assert len(held) == 6
+        late = [w1.outcome(le) for le in held]
+        w1.die()
+        w2 = PlayedWorker(st.endpoint, st.keys, "w2")
+        again: list[Lease] = []
+        until(lambda: again.extend(w2.lease(6)) or len(again) == 6, 10,
+              "the dead worker's batch was not re-issued")
+        assert {le.trial_id for le in again} == {le.trial_id for le in held}
+        assert all(le.attempt == 2 for le in again)
+        w2.put(late)  # the dead worker's results, delivered late: not counted
+        time.sleep(0.3)
+        assert job.status().trials_done == 0
+        w2.put([w2.outcome(le) for le in again])
+        status = job.wait(timeout=30)
+        assert status.state == "done" and status.trials_done == 6
+        assert counted(st.data_dir, job.id) == {"done": 6}
+        w2.die()
+
+
+def test_results_the_orchestrator_never_committed_are_simply_rerun(tmp_path, endpoint):
+    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/batch")
+    with st, Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        job = dx.submit(NullJob(trials=5, width=5))
+        w = PlayedWorker(st.endpoint, st.keys, "w1")
+        first = w.lease(5)
+        time.sleep(0.3)  # the orchestrator records the lease attempts on its next tick
+        st.kill("orchestrator", signal.SIGSTOP)
+        w.put([w.outcome(le) for le in first])  # arrives, never committed
+        time.sleep(0.2)
+        st.kill("orchestrator", signal.SIGKILL)
+        st.start_orchestrator()
+        st.wait_ready(timeout=60, workers=0)
+        again: list[Lease] = []
+        until(lambda: again.extend(w.lease(5)) or len(again) == 5, 20,
+              "the resumed orchestrator did not re-issue the uncommitted trials")
+        assert {le.trial_id for le in again} == {le.trial_id for le in first}
+        assert all(le.attempt == 2 for le in again)
+        w.put([w.outcome(le) for le in first])  # the first attempt's results: stale now
+        w.put([w.outcome(le) for le in again])
+        status = job.wait(timeout=30)
+        assert status.state == "done" and status.trials_done == 5
+        assert counted(st.data_dir, job.id) == {"done": 5}
+        w.die()
+
+
+def test_many_quick_trials_through_real_workers_are_each_counted_once(stack_factory):
+    st = stack_factory(workers=2)
+    with Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        jobs = [dx.submit(NullJob(trials=1500, width=200, fail_every=100)) for _ in range(2)]
+        for job in jobs:
+            status = job.wait(timeout=120)
+            assert status.state == "done", status.error
+            assert (status.trials_done, status.trials_failed) == (1485, 15)
+            assert counted(st.data_dir, job.id) == {"done": 1485, "failed": 15}
+
+
+def test_two_shards_one_worker_and_three_jobs(stack_factory):
+    st = stack_factory(workers=1, orchestrators=2)
+    with Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        jobs = [dx.submit(NullJob(trials=300, width=32)) for _ in range(3)]
+        while len({Shard.of(j.id, 2) for j in jobs}) < 2:  # make sure both shards own jobs
+            jobs.append(dx.submit(NullJob(trials=300, width=32)))
+        for job in jobs:
+            status = job.wait(timeout=120)
+            assert status.state == "done" and status.trials_done == 300
+            own = f"orchestrator-{Shard.of(job.id, 2)}of2.sqlite"
+            other = f"orchestrator-{1 - Shard.of(job.id, 2)}of2.sqlite"
+            assert counted(st.data_dir, job.id, own) == {"done": 300}
+            assert counted(st.data_dir, job.id, other) == {}
+        assert {j.job_id for j in dx.jobs()} == {j.id for j in jobs}
+        with pytest.raises(DexlabError) as err:
+            dx.job("j-000000000000").status()
+        assert err.value.code == ErrorCode.NOT_FOUND
+        running = dx.submit(NullJob(trials=10**6, width=8))
+        assert running.cancel().state == "cancelled"
+        assert running.status().state == "cancelled"
