@@ -11,7 +11,6 @@ is assembled from each request's JSON serialised once, when the learner asked fo
 from __future__ import annotations
 
 import json
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -80,25 +79,35 @@ class LeaseDesk:
         return None
 
     def _grant(self, req: LeaseRequest, kinds: set[str]) -> list[Grant]:
-        """Up to the worker's credit, capped at its fair share of what is queued."""
-        queued = self.sched.queued_total(kinds)
-        if queued == 0:
+        """Up to the worker's credit, capped at its fair share of the work out and queued."""
+        share = self.sched.fair_share(req.worker_id, kinds, self.live_workers())
+        if share == 0:
             return []
-        share = math.ceil(queued / max(1, self.live_workers()))
         return self.sched.lease(req.worker_id, kinds, min(req.max_trials, share), time.time())
 
     def wake(self) -> None:
-        """Serve parked queries (oldest first) while there are trials for them."""
+        """Serve parked queries (oldest first) with the trials there are for them; one whose
+        worker already holds its fair share stays parked (answering it empty would only make
+        the worker ask again at once)."""
         with self._lock:
             waiting = sorted(self._parked.values(), key=lambda p: p.until)
         for p in waiting:
+            worker = p.request.worker_id
             if not self.sched.queued_total(p.kinds):
                 continue
             with self._lock:
-                if self._parked.get(p.request.worker_id) is not p:
-                    continue  # answered meanwhile
-                del self._parked[p.request.worker_id]
-            reply_bytes(p.query, lease_reply_json(self._grant(p.request, p.kinds)))
+                if self._parked.get(worker) is not p:
+                    continue  # answered or superseded meanwhile
+                del self._parked[worker]
+            grants = self._grant(p.request, p.kinds)
+            if grants:
+                reply_bytes(p.query, lease_reply_json(grants))
+                continue
+            with self._lock:
+                if worker not in self._parked:
+                    self._parked[worker] = p
+                    continue
+            reply_bytes(p.query, EMPTY)  # the worker asked anew meanwhile
 
     def expire(self, now: float) -> None:
         """Answer 'none' to parked queries whose wait is over."""

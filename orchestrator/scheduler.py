@@ -62,6 +62,7 @@ class Scheduler:
     def __init__(self) -> None:
         self._jobs: dict[str, _JobQueue] = {}
         self._leases: dict[TrialKey, LeaseInfo] = {}
+        self._held: dict[str, int] = {}  # leases held, by worker
         self._granted: list[tuple[str, str, int, str]] = []
         self._tick = 0
         self._lock = threading.Lock()
@@ -88,7 +89,7 @@ class Scheduler:
             if q is None:
                 return
             for trial_id in q.trials:
-                self._leases.pop((job_id, trial_id), None)
+                self._drop_lease((job_id, trial_id))
 
     def lease(self, worker_id: str, kinds: set[str], n: int, now: float) -> list[Grant]:
         """Hand up to `n` trials of `kinds` to `worker_id`, fairly across jobs."""
@@ -107,6 +108,7 @@ class Scheduler:
                 t.revoked = False
                 info = LeaseInfo(worker_id, now + q.lease_s, t.attempts)
                 self._leases[(job_id, trial_id)] = info
+                self._held[worker_id] = self._held.get(worker_id, 0) + 1
                 q.leased += 1
                 self._tick += 1
                 q.last_served = self._tick
@@ -141,7 +143,7 @@ class Scheduler:
             if holder is not None:
                 if holder.worker_id != worker_id or holder.attempt != attempt:
                     return None  # a revoked lease's late result
-                del self._leases[(job_id, trial_id)]
+                self._drop_lease((job_id, trial_id))
                 q.leased -= 1
             elif attempt != t.attempts or t.revoked:
                 return None
@@ -156,11 +158,21 @@ class Scheduler:
             q = self._jobs.get(job_id)
             if q is None or q.trials.pop(trial_id, None) is None:
                 return
-            if self._leases.pop((job_id, trial_id), None) is not None:
+            if self._drop_lease((job_id, trial_id)) is not None:
                 q.leased -= 1
 
+    def _drop_lease(self, key: TrialKey) -> LeaseInfo | None:
+        info = self._leases.pop(key, None)
+        if info is not None:
+            left = self._held[info.worker_id] - 1
+            if left:
+                self._held[info.worker_id] = left
+            else:
+                del self._held[info.worker_id]
+        return info
+
     def _requeue(self, key: TrialKey) -> int:
-        del self._leases[key]
+        self._drop_lease(key)
         q = self._jobs[key[0]]
         q.leased -= 1
         t = q.trials[key[1]]
@@ -185,6 +197,18 @@ class Scheduler:
         with self._lock:
             q = self._jobs.get(job_id)
             return len(q.trials) if q else 0
+
+    def fair_share(self, worker_id: str, kinds: set[str], workers: int) -> int:
+        """How many more trials `worker_id` may take so that every one of `workers` workers
+        holds about as many as the others: the queue and all leases held, shared out, less
+        what it holds (at least 1 while it holds none and there is work)."""
+        with self._lock:
+            queued = sum(q.pending_count(kinds) for q in self._jobs.values())
+            if not queued:
+                return 0
+            mine = self._held.get(worker_id, 0)
+            share = -(-(queued + len(self._leases)) // max(1, workers)) - mine
+            return max(share, 0 if mine else 1)
 
     def queued_total(self, kinds: set[str] | None = None) -> int:
         """Trials waiting for a lease, over every job (of `kinds`, if given)."""

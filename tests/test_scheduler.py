@@ -68,3 +68,19 @@ def test_after_a_restart_the_last_recorded_attempt_counts():
     assert s.accept("j", "t", "w-old", 2) is None
     assert s.accept("j", "t", "w-old", 3) == "k"
     assert s.queued_total() == 0 and s.lease("w", {"k"}, 1, 0.0) == []
+
+
+def test_fair_share_counts_what_each_worker_already_holds():
+    s = Scheduler()
+    queued(s, "j", [f"t{i}" for i in range(12)])
+    assert s.fair_share("a", {"k"}, workers=2) == 6
+    s.lease("a", {"k"}, 6, 0.0)
+    assert s.fair_share("a", {"k"}, workers=2) == 0  # a holds its half; b gets the rest
+    assert s.fair_share("b", {"k"}, workers=2) == 6
+    s.lease("b", {"k"}, 6, 0.0)
+    assert s.fair_share("b", {"k"}, workers=2) == 0  # nothing queued
+    s.add("j", [("t12", "k", "{}")])
+    assert s.fair_share("c", {"k"}, workers=3) == 5  # a newcomer holding nothing
+    assert s.fair_share("a", {"k"}, workers=1) == 7
+    s.release_worker("a")
+    assert s.fair_share("a", {"k"}, workers=2) == 7

@@ -102,7 +102,7 @@ class Worker:
         self.trials_run = 0
         self._queue: deque[Lease] = deque()
         self._running = 0
-        self._trial_s: float | None = None  # moving mean of a trial's wall time
+        self._trial_s: float | None = None  # a trial's recent wall time
         self._open_gets = 0
         self._partial_gets = 0  # open lease queries that already brought leases
         self._cond = threading.Condition()
@@ -119,7 +119,7 @@ class Worker:
         """Room below the low-water mark, and no lease query that may still bring work (one
         that brought leases but waits on another shard does not count)."""
         held = len(self._queue) + self._running
-        return held <= self.credit // 2 and self._open_gets - self._partial_gets == 0 \
+        return held <= max(1, self.credit // 2) and self._open_gets - self._partial_gets == 0 \
             and self._open_gets < 2
 
     def _feed(self, stop: threading.Event) -> None:
@@ -189,18 +189,21 @@ class Worker:
                         self._cond.wait(0.2)
                     lease = self._queue.popleft() if self._queue else None
                     self._running = int(lease is not None)
-                    if lease is not None and len(self._queue) <= self.credit // 2:
+                    if lease is not None and len(self._queue) <= max(1, self.credit // 2):
                         self._cond.notify_all()  # below the low-water mark: ask for more
                 if lease is not None and lease.deadline > time.time():
                     started = time.perf_counter()
                     done.append(run_trial(self.executors, lease, self.worker_id))
                     took = time.perf_counter() - started
-                    self._trial_s = took if self._trial_s is None else (
-                        0.8 * self._trial_s + 0.2 * took)
+                    # a falling time is believed at once (the first trial of a scene compiles
+                    # its model), a rising one by halves
+                    self._trial_s = took if self._trial_s is None or took < self._trial_s else (
+                        0.5 * self._trial_s + 0.5 * took)
                     first_done = first_done or time.monotonic()
                 with self._cond:
                     self._running = 0
                     empty = not self._queue
+                    self._cond.notify_all()  # a feeder may ask now
                 if done and (empty or time.monotonic() - first_done >= FLUSH_S
                              or len(done) >= self.max_credit):
                     self._put(done)
