@@ -15,8 +15,9 @@ install: $(VENV)/.installed
 demo: install  ## learn a small ES table on the embedded stack (router, SQLite, N workers)
 	$(VENV)/bin/dexlab demo
 
-test: install  ## the whole test suite
-	$(VENV)/bin/pytest -q
+TEST_WORKERS ?= 2
+test: install  ## the whole test suite, on TEST_WORKERS processes (each test has its own ports)
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS)
 
 lint: install
 	$(VENV)/bin/ruff check .

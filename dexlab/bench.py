@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bus import request
+from bus import request_all
 from client import Client
 from schemas.codec import encode
 from schemas.null import NullJob, NullTrialRequest
@@ -40,7 +40,7 @@ def cpu_s(pid: int) -> float:
 
 @dataclass
 class RunFigures:
-    """One load run: `workers` null workers on one job of `trials` trials."""
+    """One load run: `workers` null workers on null jobs of `trials` trials in all."""
 
     workers: int
     trials: int
@@ -60,12 +60,12 @@ def _probe(dx: Client, stop: threading.Event, rtts: list[float]) -> None:
     try:
         while not stop.wait(0.02):
             t0 = time.perf_counter()
-            try:
-                reply = request(dx.session, dx.keys.lease, ask, LeaseReply, timeout=5.0)
+            try:  # every shard's reply: one not read would strand its leases until they expire
+                replies = request_all(dx.session, dx.keys.lease, ask, LeaseReply, timeout=5.0)
             except Exception:
                 continue
             rtts.append(time.perf_counter() - t0)
-            for lease in reply.leases:
+            for lease in (le for r in replies for le in r.leases):
                 assert isinstance(lease.request, NullTrialRequest)
                 outcome = TrialOutcome(job_id=lease.job_id, trial_id=lease.trial_id,
                                        worker_id="bench-probe", attempt=lease.attempt,
@@ -81,7 +81,8 @@ def _pids(st: Stack, prefix: str) -> list[int]:
 
 
 def load_run(workers: int, trials: int, shards: int, port: int) -> RunFigures:
-    """Counted trials/s and CPU per trial of the services with `workers` null workers."""
+    """Counted trials/s and CPU per trial (all shards together) of the services with `workers`
+    null workers, on two null jobs a shard submitted at once."""
     with tempfile.TemporaryDirectory() as d, Stack(
             Path(d), f"tcp/127.0.0.1:{port}", workers=0, orchestrators=shards,
             router_in_process=False) as st, Client(connect=st.endpoint, timeout=30) as dx:
@@ -96,12 +97,14 @@ def load_run(workers: int, trials: int, shards: int, port: int) -> RunFigures:
         probe = threading.Thread(target=_probe, args=(dx, stop, rtts), daemon=True)
         t0 = time.perf_counter()
         probe.start()
-        status = dx.submit(NullJob(trials=trials, width=1024, lease_s=60)).wait(timeout=600)
+        jobs = [dx.submit(NullJob(trials=trials // (2 * shards), width=1024 // shards, lease_s=60))
+                for _ in range(2 * shards)]  # two jobs a shard, on average, to spread them
+        statuses = [job.wait(timeout=600) for job in jobs]
         wall = time.perf_counter() - t0
         stop.set()
         probe.join(timeout=10)
         used = {n: sum(cpu_s(p) for p in pids) - before[n] for n, pids in services.items()}
-    counted = status.trials_done + status.trials_failed
+    counted = sum(s.trials_done + s.trials_failed for s in statuses)
     rtts.sort()
     return RunFigures(
         workers=workers, trials=counted, trials_per_s=counted / wall,

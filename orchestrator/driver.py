@@ -29,7 +29,7 @@ from schemas.codec import encode
 from schemas.errors import Error, ErrorCode
 from schemas.jobs import JOB_SPEC, JobEvent, JobSpec, JobState, Progress
 from schemas.keys import Keys
-from schemas.store import Primitive, Provenance, PutReply
+from schemas.store import Primitive, Provenance, PutManyQuery, PutManyReply
 from schemas.trials import TrialOutcome, TrialResult
 
 log = logging.getLogger(__name__)
@@ -401,15 +401,19 @@ class JobDriver:
                 self._flush()
 
     def _outbox_loop(self) -> None:
-        """Write learned primitives to the store; keep them in the outbox until acknowledged."""
+        """Write learned primitives to the store, up to 50 a request (`store/put_many`, one
+        transaction there); keep them in the outbox until acknowledged."""
         while not self._stop.wait(self.cfg.tick_s):
-            for primitive_id, _job_id, payload in self.db.outbox():
-                try:
-                    request(self.session, self.keys.store("put"),
-                            Primitive.model_validate_json(payload), PutReply,
-                            timeout=self.cfg.store_timeout_s)
-                except DexlabError as exc:
-                    log.warning("store put of %s failed (%s); will retry", primitive_id, exc)
-                    self._stop.wait(1.0)
-                    break
+            rows = self.db.outbox(limit=50)
+            if not rows:
+                continue
+            batch = PutManyQuery(primitives=[Primitive.model_validate_json(p) for _, _, p in rows])
+            try:
+                request(self.session, self.keys.store("put_many"), batch, PutManyReply,
+                        timeout=self.cfg.store_timeout_s)
+            except DexlabError as exc:
+                log.warning("store put of %d primitives failed (%s); will retry", len(rows), exc)
+                self._stop.wait(1.0)
+                continue
+            for primitive_id, _job_id, _payload in rows:
                 self.db.remove_outbox(primitive_id)
