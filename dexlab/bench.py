@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import statistics
 import tempfile
 import threading
@@ -76,6 +77,15 @@ def _probe(dx: Client, stop: threading.Event, rtts: list[float]) -> None:
         token.undeclare()
 
 
+def _endpoint(port: int) -> str:
+    """`tcp/127.0.0.1:PORT`, a free port when `port` is 0."""
+    if port == 0:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+    return f"tcp/127.0.0.1:{port}"
+
+
 def _pids(st: Stack, prefix: str) -> list[int]:
     return [p.pid for name, p in st.procs.items() if name.startswith(prefix)]
 
@@ -84,7 +94,7 @@ def load_run(workers: int, trials: int, shards: int, port: int) -> RunFigures:
     """Counted trials/s and CPU per trial (all shards together) of the services with `workers`
     null workers, on two null jobs a shard submitted at once."""
     with tempfile.TemporaryDirectory() as d, Stack(
-            Path(d), f"tcp/127.0.0.1:{port}", workers=0, orchestrators=shards,
+            Path(d), _endpoint(port), workers=0, orchestrators=shards,
             router_in_process=False) as st, Client(connect=st.endpoint, timeout=30) as dx:
         for _ in range(workers):
             st.start_worker(kinds=["null"])
@@ -117,8 +127,7 @@ def load_run(workers: int, trials: int, shards: int, port: int) -> RunFigures:
 
 def sync_round_trip_ms(port: int, trials: int = 200) -> float:
     """One trial at a time (width 1, one worker): lease, run, result, tell, ask, lease."""
-    with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
-                                                   workers=1) as st, \
+    with tempfile.TemporaryDirectory() as d, Stack(Path(d), _endpoint(port), workers=1) as st, \
             Client(connect=st.endpoint, timeout=30) as dx:
         dx.submit(NullJob(trials=20, width=1)).wait(timeout=60)
         t0 = time.perf_counter()
@@ -156,12 +165,12 @@ def dispatch(workers: list[int], trials: int, shards: int, port: int,
     print(f"{'workers':>7} {'trials/s':>9} {'orch ms/trial':>13} {'router':>7} {'recorder':>8} "
           f"{'lease p50':>9} {'p99 ms':>7}", flush=True)
     for i, n in enumerate(workers):
-        r = load_run(n, trials, shards, port + i)
+        r = load_run(n, trials, shards, port + i if port else 0)
         runs.append(r)
         print(f"{r.workers:>7} {r.trials_per_s:>9.0f} {r.orchestrator_cpu_ms_per_trial:>13.3f} "
               f"{r.router_cpu_ms_per_trial:>7.3f} {r.recorder_cpu_ms_per_trial:>8.3f} "
               f"{r.lease_p50_ms:>9.2f} {r.lease_p99_ms:>7.2f}", flush=True)
-    sync_ms = sync_round_trip_ms(port + len(workers))
+    sync_ms = sync_round_trip_ms(port + len(workers) if port else 0)
     es_ms = es_trial_ms()
     best = max(runs, key=lambda r: r.trials_per_s)
     cpu = best.orchestrator_cpu_ms_per_trial

@@ -300,7 +300,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", default="1,2,4,8", help="null worker counts, comma-separated")
     p.add_argument("--trials", type=int, default=20000, help="counted trials per run")
     p.add_argument("--shards", type=int, default=1, help="orchestrator shards")
-    p.add_argument("--port", type=int, default=7620)
+    p.add_argument("--port", type=int, default=0,
+                   help="first router port of the runs' stacks (default: free ports)")
     p.add_argument("--json", action="store_true", help="end with one JSON line of the summary")
     p.set_defaults(fn=cmd_bench)
     p = sub.add_parser("reproduce", help="reproduce a paper's experiments in simulation")

@@ -212,10 +212,11 @@ class JobDriver:
     def _commit(self, by_job: dict[str, list[Concluded]]) -> None:
         """One transaction: tell each job its outcomes, pump it, record granted leases.
 
-        The new trials are handed to parked workers just before COMMIT, so the lease round
-        trip overlaps the write. That is safe: if this transaction is lost, the restarted job
-        re-asks the same trials (learners are pure and seeded) and a result for a trial it does
-        not know is dropped; only results told in a committed transaction ever count.
+        Each job's new trials are handed to parked workers as soon as its learner has asked
+        for them, before they are written, so the lease round trip overlaps the writes and the
+        COMMIT. That is safe: if this transaction is lost, the restarted job re-asks the same
+        trials (learners are pure and seeded) and a result for a trial it does not know is
+        dropped; only results told in a committed transaction ever count.
         """
         with self.db.transaction() as c:
             granted = self.sched.take_granted()
@@ -228,10 +229,9 @@ class JobDriver:
                     continue
                 rows += [("failed" if r is None else "done", w, e, job_id, t)
                          for t, r, e, w in items]
-                if self._tell(c, job, items) and (trials := self._pump(c, job)):
-                    self.sched.add(job_id, trials)
+                if self._tell(c, job, items):
+                    self._pump(c, job)
             self.db.conclude_trials(c, rows)
-            self.wake_leases()
         self._flush()
 
     def _tell(self, c: Any, job: ActiveJob, items: list[Concluded]) -> bool:
@@ -255,9 +255,9 @@ class JobDriver:
                 return False
         return True
 
-    def _pump(self, c: Any, job: ActiveJob) -> list[tuple[str, str, str]]:
-        """Ask the learner for trials, store its primitives, checkpoint; inside a transaction.
-        Returns the new trials `(id, kind, request JSON)` to queue once committed."""
+    def _pump(self, c: Any, job: ActiveJob) -> None:
+        """Ask the learner for trials and lease them out, then write them, its primitives and
+        its checkpoint; inside a transaction."""
         try:
             asks = job.learner.ask()
             primitives = job.learner.take_primitives()
@@ -266,7 +266,7 @@ class JobDriver:
         except Exception as exc:
             log.error("learner of %s failed: %s", job.row_id, traceback.format_exc())
             self._end(job, JobState.FAILED, f"learner error: {type(exc).__name__}: {exc}", c)
-            return []
+            return
         budget = job.spec.trial_step_budget
         new: list[tuple[str, str, str]] = []
         rows: list[tuple[str, str, str, str, int]] = []
@@ -282,6 +282,8 @@ class JobDriver:
             issued.append(f'{{"trial_id":{json.dumps(ask.key)},"seq":{job.seq},'
                           f'"request":{body}}}')
         if rows:
+            self.sched.add(job.row_id, new)
+            self.wake_leases()
             self.db.insert_trials(c, rows)
             self._outgoing.append((self.keys.trial_requests(job.row_id), (
                 f'{{"job_id":{json.dumps(job.row_id)},"trials":[{",".join(issued)}]}}'
@@ -309,8 +311,6 @@ class JobDriver:
         self.db.update_job(c, job.row_id, **fields)
         if stalled:
             self._end(job, JobState.FAILED, "the learner asked for no trial and waits for none", c)
-            return []
-        return new
 
     def _checkpoint(self, c: Any, job: ActiveJob) -> dict[str, Any]:
         """The learner's state for its job row. A parted learner's changed parts go to rows of

@@ -75,10 +75,8 @@ def test_schemas_command_writes_json_schemas(tmp_path: Path):
 
 
 def test_bench_dispatch_reports_what_one_orchestrator_feeds():
-    from tests.conftest import free_port
-
-    out = dexlab("bench", "dispatch", "--workers", "1,2", "--trials", "400", "--port",
-                 str(free_port()), "--json", timeout=240)
+    out = dexlab("bench", "dispatch", "--workers", "1,2", "--trials", "400", "--json",
+                 timeout=240)
     assert out.returncode == 0, out.stderr[-2000:]
     summary = json.loads(out.stdout.strip().splitlines()[-1])
     assert [r["workers"] for r in summary["runs"]] == [1, 2]

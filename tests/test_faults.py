@@ -79,7 +79,7 @@ def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_fact
             time.sleep(0.01)
         else:
             pytest.fail("worker-1 never held a lease")
-        held_ids = {r[0] for r in held}  # the batch it holds: one running, the rest queued
+        held_ids = {r[0] for r in held}  # the batch it holds (one running, the rest queued)
         late: list[TrialOutcome] = []
         sub = dx.session.declare_subscriber(
             dx.keys.trial_results(job.id),
@@ -93,7 +93,7 @@ def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_fact
         assert status.state == JobState.DONE, status.error
         assert late[0].attempt == 1
         rows = {r[0]: r for r in trial_rows(st.data_dir, job.id)}
-        for o in late:  # (the queued ones it finds expired when it wakes, and skips)
+        for o in late:
             row = rows[o.trial_id]
             assert row[1] == "done" and row[2] >= 2  # re-issued, then counted ...
             assert mark not in row[3]  # ... from the other worker, not the late one

@@ -191,7 +191,7 @@ class Worker:
                     self._running = int(lease is not None)
                     if lease is not None and len(self._queue) <= max(1, self.credit // 2):
                         self._cond.notify_all()  # below the low-water mark: ask for more
-                if lease is not None and lease.deadline > time.time():
+                if lease is not None:  # run even past its deadline: clocks differ by host
                     started = time.perf_counter()
                     done.append(run_trial(self.executors, lease, self.worker_id))
                     took = time.perf_counter() - started
