@@ -91,6 +91,8 @@ class JobDriver:
                                           daemon=True)]
         self._dead_since: dict[str, float] = {}
         self.alive: set[str] = set()
+        self._stored = threading.Event()  # new primitives are committed to the outbox
+        self._finish_due = False  # a job may be finished (its learner done, its outbox empty)
 
     # lifecycle --------------------------------------------------------------------------
     def start(self) -> None:
@@ -104,6 +106,7 @@ class JobDriver:
 
     def stop(self) -> None:
         self._stop.set()
+        self._stored.set()
         with self._cond:
             self._cond.notify_all()
         for t in self._threads:
@@ -187,6 +190,8 @@ class JobDriver:
             try:
                 if batch:
                     self._process(batch)
+                if self._finish_due:
+                    self._finish_stored()
                 if time.time() >= next_tick:
                     self._tick(time.time())
                     next_tick = time.time() + self.cfg.tick_s
@@ -296,6 +301,7 @@ class JobDriver:
                                       created_at=time.time()),
                 data=prim.data)
             self.db.add_outbox(c, record.id, job.row_id, record.model_dump_json())
+            self.db.after_commit(self._stored.set)
             self._event(job, "primitive", JobState.RUNNING, progress,
                         message=record.id, data={"primitive_id": record.id})
         stalled = not done and not asks and self.sched.open_trials(job.row_id) == 0
@@ -306,7 +312,7 @@ class JobDriver:
                                       consecutive_failures=job.consecutive_failures,
                                       event_seq=job.event_seq)
         if done and not job.finishing:
-            job.finishing = True
+            job.finishing = self._finish_due = True
             fields["result"] = job.learner.result()
         self.db.update_job(c, job.row_id, **fields)
         if stalled:
@@ -391,19 +397,28 @@ class JobDriver:
                     self.sched.close(job_id, trial_id)
                     failed.setdefault(job_id, []).append((trial_id, None, (
                         f"lost {self.cfg.max_attempts} leases (dead or frozen workers)"), None))
-            finishing = [j for j in self.active.values() if j.finishing]
-            for job in finishing:
-                if self.db.outbox_count(job.row_id) == 0:
-                    self._end(job, JobState.DONE, "done")
+            self._finish_stored()
             if failed or self.sched.granted_unrecorded:
                 self._commit(failed)
             else:
                 self._flush()
 
+    def _finish_stored(self) -> None:
+        """End as done every job whose learner is done and whose primitives are all stored."""
+        with self.lock:
+            self._finish_due = False
+            for job in [j for j in self.active.values() if j.finishing]:
+                if self.db.outbox_count(job.row_id) == 0:
+                    self._end(job, JobState.DONE, "done")
+            self._flush()
+
     def _outbox_loop(self) -> None:
-        """Write learned primitives to the store, up to 50 a request (`store/put_many`, one
-        transaction there); keep them in the outbox until acknowledged."""
-        while not self._stop.wait(self.cfg.tick_s):
+        """Write learned primitives to the store as soon as they are committed, up to 50 a
+        request (`store/put_many`, one transaction there); keep them in the outbox until
+        acknowledged, then have the driver finish the jobs they completed."""
+        while not self._stop.is_set():
+            self._stored.wait(timeout=1.0)
+            self._stored.clear()
             rows = self.db.outbox(limit=50)
             if not rows:
                 continue
@@ -414,6 +429,11 @@ class JobDriver:
             except DexlabError as exc:
                 log.warning("store put of %d primitives failed (%s); will retry", len(rows), exc)
                 self._stop.wait(1.0)
+                self._stored.set()
                 continue
             for primitive_id, _job_id, _payload in rows:
                 self.db.remove_outbox(primitive_id)
+            self._stored.set()  # there may be more
+            with self._cond:
+                self._finish_due = True
+                self._cond.notify()
