@@ -7,11 +7,21 @@ code runs in a unit test, in a local loop (`orchestrator.local`) and in the serv
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 from schemas.jobs import JobSpec, Progress
 from schemas.store import Primitive, PrimitiveData
 from schemas.trials import TrialRequest, TrialResult
+
+S = TypeVar("S")
+
+
+def expect_spec(spec: JobSpec, kind: type[S], learner: type) -> S:
+    """`spec` as the job kind `learner` runs, or a ValueError naming both kinds."""
+    if not isinstance(spec, kind):
+        wanted = kind.model_fields["kind"].default  # type: ignore[attr-defined]
+        raise ValueError(f"{learner.__name__} runs {wanted} jobs, not {spec.kind}")
+    return spec
 
 
 @dataclass(frozen=True)

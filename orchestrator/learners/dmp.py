@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from orchestrator.dmp import KulviciusDmp, goal_pose, pose_rollout
-from orchestrator.learners.base import Ask, NewPrimitive
+from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from schemas.dmp import (
     DmpDemonstrateJob,
     DmpDemoRequest,
@@ -123,13 +123,11 @@ class DmpDemonstrateLearner:
 
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> DmpDemonstrateLearner:
-        assert isinstance(spec, DmpDemonstrateJob)
-        return cls(spec)
+        return cls(expect_spec(spec, DmpDemonstrateJob, cls))
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> DmpDemonstrateLearner:
-        assert isinstance(spec, DmpDemonstrateJob)
-        return cls(spec, state)
+        return cls(expect_spec(spec, DmpDemonstrateJob, cls), state)
 
 
 def reproduction_plan(spec: DmpReproduceJob, data: DmpPrimitiveData) -> dict[str, Any]:
@@ -224,12 +222,11 @@ class DmpReproduceLearner:
 
     @classmethod
     def required_primitives(cls, spec: JobSpec) -> list[str]:
-        assert isinstance(spec, DmpReproduceJob)
-        return [spec.dmp_id]
+        return [expect_spec(spec, DmpReproduceJob, cls).dmp_id]
 
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> DmpReproduceLearner:
-        assert isinstance(spec, DmpReproduceJob)
+        spec = expect_spec(spec, DmpReproduceJob, cls)
         prim = primitives.get(spec.dmp_id)
         if prim is None or not isinstance(prim.data, DmpPrimitiveData):
             raise ValueError(f"dmp_id: {spec.dmp_id!r} is not a stored DMP primitive")
@@ -237,5 +234,4 @@ class DmpReproduceLearner:
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> DmpReproduceLearner:
-        assert isinstance(spec, DmpReproduceJob)
-        return cls(spec, state["plan"], state)
+        return cls(expect_spec(spec, DmpReproduceJob, cls), state["plan"], state)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.learners.base import Ask, NewPrimitive
+from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from orchestrator.optim import create as create_optimizer
 from orchestrator.optim import restore as restore_optimizer
 from orchestrator.optim.base import Optimizer, rng_from_state, rng_state
@@ -352,16 +352,13 @@ class EsPrimitiveLearner(_EsLearner):
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> EsPrimitiveLearner:
         """A fresh learner for an `es_primitive` job."""
-        if not isinstance(spec, EsPrimitiveJob):
-            raise ValueError(f"EsPrimitiveLearner runs es_primitive jobs, not {spec.kind}")
-        return cls(spec)
+        return cls(expect_spec(spec, EsPrimitiveJob, cls))
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> EsPrimitiveLearner:
         """The learner a checkpoint described."""
-        if not isinstance(spec, EsPrimitiveJob):
-            raise ValueError(f"EsPrimitiveLearner runs es_primitive jobs, not {spec.kind}")
-        return cls(spec, state or None)  # an empty checkpoint: the job never started
+        # an empty checkpoint: the job never started
+        return cls(expect_spec(spec, EsPrimitiveJob, cls), state or None)
 
 
 class EsTableLearner(_EsLearner):
@@ -393,13 +390,10 @@ class EsTableLearner(_EsLearner):
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> EsTableLearner:
         """A fresh learner for an `es_table` job."""
-        if not isinstance(spec, EsTableJob):
-            raise ValueError(f"EsTableLearner runs es_table jobs, not {spec.kind}")
-        return cls(spec)
+        return cls(expect_spec(spec, EsTableJob, cls))
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> EsTableLearner:
         """The learner a checkpoint described."""
-        if not isinstance(spec, EsTableJob):
-            raise ValueError(f"EsTableLearner runs es_table jobs, not {spec.kind}")
-        return cls(spec, state or None)  # an empty checkpoint: the job never started
+        # an empty checkpoint: the job never started
+        return cls(expect_spec(spec, EsTableJob, cls), state or None)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.learners.base import Ask, NewPrimitive
+from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from orchestrator.novelty.rules import (
     INITIAL_FACE_NOVELTY,
     PushPrimitive,
@@ -232,16 +232,12 @@ class SomCalibrateLearner:
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomCalibrateLearner:
         """A fresh learner for a `som_calibrate` job."""
-        if not isinstance(spec, SomCalibrateJob):
-            raise ValueError(f"SomCalibrateLearner runs som_calibrate jobs, not {spec.kind}")
-        return cls(spec)
+        return cls(expect_spec(spec, SomCalibrateJob, cls))
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> SomCalibrateLearner:
         """The learner a checkpoint described."""
-        if not isinstance(spec, SomCalibrateJob):
-            raise ValueError(f"SomCalibrateLearner runs som_calibrate jobs, not {spec.kind}")
-        return cls(spec, state)
+        return cls(expect_spec(spec, SomCalibrateJob, cls), state)
 
 
 def approach_reachable(obs: Observation, som: SomData, approach_mm: float, face: int,
@@ -540,15 +536,12 @@ class NoveltyExploreLearner:
     @classmethod
     def required_primitives(cls, spec: JobSpec) -> list[str]:
         """The SOM that moves the finger."""
-        if not isinstance(spec, NoveltyExploreJob):
-            raise ValueError(f"NoveltyExploreLearner runs novelty_explore jobs, not {spec.kind}")
-        return [spec.som_id]
+        return [expect_spec(spec, NoveltyExploreJob, cls).som_id]
 
     @classmethod
     def _som(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomData:
         """The job's SOM from the fetched primitives, checked against the job's camera."""
-        if not isinstance(spec, NoveltyExploreJob):
-            raise ValueError(f"NoveltyExploreLearner runs novelty_explore jobs, not {spec.kind}")
+        spec = expect_spec(spec, NoveltyExploreJob, cls)
         prim = primitives.get(spec.som_id)
         if prim is None or not isinstance(prim.data, SomData):
             raise ValueError(f"som_id {spec.som_id!r} does not name a stored SOM")

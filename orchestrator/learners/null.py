@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from orchestrator.learners.base import Ask, NewPrimitive
+from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from schemas.jobs import JobSpec, Progress
 from schemas.null import NullJob, NullTrialRequest
 from schemas.store import Primitive
@@ -71,12 +71,8 @@ class NullLearner:
 
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> NullLearner:
-        if not isinstance(spec, NullJob):
-            raise ValueError(f"NullLearner runs null jobs, not {spec.kind}")
-        return cls(spec)
+        return cls(expect_spec(spec, NullJob, cls))
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> NullLearner:
-        if not isinstance(spec, NullJob):
-            raise ValueError(f"NullLearner runs null jobs, not {spec.kind}")
-        return cls(spec, state)
+        return cls(expect_spec(spec, NullJob, cls), state)
