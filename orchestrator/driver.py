@@ -49,7 +49,6 @@ class DriverConfig:
     worker_grace_s: float = 1.5
     store_timeout_s: float = 5.0
     tick_s: float = 0.05
-    commit_window_s: float = 0.0
 
 
 @dataclass
@@ -181,10 +180,8 @@ class JobDriver:
         next_tick = 0.0
         while not self._stop.is_set():
             with self._cond:
-                if not self._inbox:
+                if not self._inbox:  # a group is whatever arrived while the last commit ran
                     self._cond.wait(timeout=max(0.0, next_tick - time.time()))
-                if self._inbox and self.cfg.commit_window_s > 0:
-                    self._cond.wait(timeout=self.cfg.commit_window_s)  # let a group gather
                 batch = list(self._inbox)
                 self._inbox.clear()
             try:
@@ -361,8 +358,7 @@ class JobDriver:
         self._outgoing.append((self.keys.job_events(job.row_id), encode(event)))
 
     def _flush(self) -> None:
-        """Hand new trials to parked workers, then publish what the last change produced."""
-        self.wake_leases()
+        """Publish what the last change produced."""
         out, self._outgoing = self._outgoing, []
         for key, body in out:
             self.session.put(key, body)
@@ -390,6 +386,8 @@ class JobDriver:
         lost = self.sched.expire(now)
         for w in gone:
             lost += self.sched.release_worker(w)
+        if lost:
+            self.wake_leases()  # re-queued trials for parked workers
         with self.lock:
             failed: dict[str, list[Concluded]] = {}
             for job_id, trial_id, attempts in lost:

@@ -75,7 +75,7 @@ class LeaseDesk:
             reply_bytes(old.query, EMPTY)  # superseded by the worker's newer query
         if parked is None:
             return lease_reply_json([], retry_after_s=0.2)
-        self.wake()  # trials may have appeared between the grant and the parking
+        self._serve(parked)  # trials may have appeared between the grant and the parking
         return None
 
     def _grant(self, req: LeaseRequest, kinds: set[str]) -> list[Grant]:
@@ -92,22 +92,26 @@ class LeaseDesk:
         with self._lock:
             waiting = sorted(self._parked.values(), key=lambda p: p.until)
         for p in waiting:
-            worker = p.request.worker_id
-            if not self.sched.queued_total(p.kinds):
-                continue
-            with self._lock:
-                if self._parked.get(worker) is not p:
-                    continue  # answered or superseded meanwhile
-                del self._parked[worker]
-            grants = self._grant(p.request, p.kinds)
-            if grants:
-                reply_bytes(p.query, lease_reply_json(grants))
-                continue
-            with self._lock:
-                if worker not in self._parked:
-                    self._parked[worker] = p
-                    continue
-            reply_bytes(p.query, EMPTY)  # the worker asked anew meanwhile
+            self._serve(p)
+
+    def _serve(self, p: _Parked) -> None:
+        """Answer one parked query with leases if there are any for it; else leave it parked."""
+        worker = p.request.worker_id
+        if not self.sched.queued_total(p.kinds):
+            return
+        with self._lock:
+            if self._parked.get(worker) is not p:
+                return  # answered or superseded meanwhile
+            del self._parked[worker]
+        grants = self._grant(p.request, p.kinds)
+        if grants:
+            reply_bytes(p.query, lease_reply_json(grants))
+            return
+        with self._lock:
+            if worker not in self._parked:
+                self._parked[worker] = p
+                return
+        reply_bytes(p.query, EMPTY)  # the worker asked anew meanwhile
 
     def expire(self, now: float) -> None:
         """Answer 'none' to parked queries whose wait is over."""

@@ -153,13 +153,17 @@ class Scheduler:
             return t.kind
 
     def close(self, job_id: str, trial_id: str) -> None:
-        """End a trial without a result (it failed its every lease): drop it and its lease."""
+        """End a trial without a result (it lost its every lease): drop it, its lease or its
+        place in the queue (a lost lease is re-queued before it is found out of attempts)."""
         with self._lock:
             q = self._jobs.get(job_id)
-            if q is None or q.trials.pop(trial_id, None) is None:
+            t = q.trials.pop(trial_id, None) if q else None
+            if q is None or t is None:
                 return
             if self._drop_lease((job_id, trial_id)) is not None:
                 q.leased -= 1
+            else:
+                q.pending[t.kind].remove(trial_id)
 
     def _drop_lease(self, key: TrialKey) -> LeaseInfo | None:
         info = self._leases.pop(key, None)

@@ -52,11 +52,10 @@ class Orchestrator:
         self.shard = config.shard
         self.db = JobDB(config.data_dir / config.shard.db_name)
         self.sched = Scheduler()
-        self.driver = JobDriver(session, self.keys, self.db, self.sched, lambda: None,
-                                config.driver)
         self.desk = LeaseDesk(self.sched, lambda: len(self.driver.alive),
                               config.max_parked_leases)
-        self.driver.wake_leases = self.desk.wake
+        self.driver = JobDriver(session, self.keys, self.db, self.sched, self.desk.wake,
+                                config.driver)
         self.api = JobsApi(session, self.keys, self.driver, self.shard,
                            config.driver.store_timeout_s)
         self._decls: list[Any] = []

@@ -138,6 +138,32 @@ def test_a_worker_that_dies_holding_a_batch_has_every_trial_reissued(services):
         w2.die()
 
 
+def test_a_trial_that_loses_every_lease_fails_with_the_reason_and_the_job_goes_on(services):
+    st, orchestrator = services
+    orchestrator(max_attempts=2, tick_s=0.02)
+    with Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        job = dx.submit(NullJob(trials=3, width=2, lease_s=0.2))
+        w = PlayedWorker(st.endpoint, st.keys, "w1")
+        first = w.lease(2)
+        assert len(first) == 2
+        again: list[Lease] = []  # each lease runs out unanswered; the second is the last
+        until(lambda: again.extend(w.lease(2)) or len(again) == 2, 10, "no second lease")
+        assert all(le.attempt == 2 for le in again)
+        last: list[Lease] = []  # the job goes on: its third trial, and only that, comes next
+        until(lambda: last.extend(w.lease(2)) or len(last) >= 1, 10, "no third trial")
+        assert [le.trial_id for le in last] == ["t2"] and last[0].attempt == 1
+        w.put([w.outcome(last[0])])
+        status = job.wait(timeout=30)
+        assert status.state == "done" and (status.trials_done, status.trials_failed) == (1, 2)
+        assert status.result == {"trials": 3, "failed": 2}
+        with sqlite3.connect(st.data_dir / "orchestrator.sqlite") as c:
+            errors = dict(c.execute("SELECT trial_id, error FROM trials WHERE job_id=?",
+                                    (job.id,)).fetchall())
+        assert errors == {"t0": "lost 2 leases (dead or frozen workers)",
+                          "t1": "lost 2 leases (dead or frozen workers)", "t2": None}
+        w.die()
+
+
 def test_results_the_orchestrator_never_committed_are_simply_rerun(tmp_path, endpoint):
     st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/batch")
     with st, Client(connect=st.endpoint, prefix=st.prefix) as dx:

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from orchestrator.dmp import KulviciusDmp, goal_pose, orthonormalise_frames, pose_rollout
+from orchestrator.dmp import KulviciusDmp, dmp_of, goal_pose, orthonormalise_frames, pose_rollout
 from orchestrator.dmp.kulvicius import gating, kernels
 from orchestrator.dmp.trajectory_io import load_trajectory, write_mcap
-from orchestrator.learners.dmp import DmpReproduceLearner, dmp_of
+from orchestrator.learners.dmp import DmpReproduceLearner
 from schemas.dmp import DmpGrasp, DmpPrimitiveData, DmpReproduceJob, DmpRolloutQuery
 from schemas.es import EsPrimitiveData, ObjectSpec
 from schemas.store import Primitive, Provenance

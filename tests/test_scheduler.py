@@ -84,3 +84,14 @@ def test_fair_share_counts_what_each_worker_already_holds():
     assert s.fair_share("a", {"k"}, workers=1) == 7
     s.release_worker("a")
     assert s.fair_share("a", {"k"}, workers=2) == 7
+
+
+def test_a_closed_trial_leaves_its_queue_even_after_its_lease_was_requeued():
+    s = Scheduler()
+    s.add_job("j", lease_s=1.0)
+    s.add("j", [("t1", "k", "{}"), ("t2", "k", "{}")])
+    s.lease("w", {"k"}, 2, 0.0)
+    assert sorted(t for _, t, _ in s.expire(now=5.0)) == ["t1", "t2"]  # both re-queued
+    s.close("j", "t1")  # out of attempts: it must not be leased again
+    assert s.queued_total() == 1 and s.open_trials("j") == 1
+    assert [g.trial_id for g in s.lease("w", {"k"}, 8, 6.0)] == ["t2"]

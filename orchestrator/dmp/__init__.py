@@ -2,5 +2,6 @@
 
 from orchestrator.dmp.kulvicius import KulviciusDmp
 from orchestrator.dmp.pose import goal_pose, orthonormalise_frames, pose_rollout
+from orchestrator.dmp.stored import dmp_of
 
-__all__ = ["KulviciusDmp", "goal_pose", "orthonormalise_frames", "pose_rollout"]
+__all__ = ["KulviciusDmp", "dmp_of", "goal_pose", "orthonormalise_frames", "pose_rollout"]

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.dmp import KulviciusDmp, goal_pose, pose_rollout
+from orchestrator.dmp import KulviciusDmp, dmp_of, goal_pose, pose_rollout
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from schemas.dmp import (
     DmpDemonstrateJob,
@@ -45,12 +45,6 @@ def fit_primitive(spec: DmpDemonstrateJob, demo: DmpDemoResult) -> DmpPrimitiveD
                             offsets=dmp.offsets.tolist(), y0=dmp.y0.tolist(),
                             goal=dmp.goal.tolist(), tau_s=dmp.tau, demo_times_s=demo.times_s,
                             demo_frames=demo.frames, grasp=spec.grasp, fit_error_mm=err_mm)
-
-
-def dmp_of(data: DmpPrimitiveData) -> KulviciusDmp:
-    """The DMP a stored primitive describes."""
-    return KulviciusDmp(slopes=np.asarray(data.slopes), offsets=np.asarray(data.offsets),
-                        y0=np.asarray(data.y0), goal=np.asarray(data.goal), tau=data.tau_s)
 
 
 class DmpDemonstrateLearner:

@@ -6,8 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from orchestrator.dmp import pose_rollout
-from orchestrator.learners.dmp import dmp_of
+from orchestrator.dmp import dmp_of, pose_rollout
 from schemas.dmp import DmpPrimitiveData, DmpRolloutAnswer, DmpRolloutQuery
 from schemas.errors import ErrorCode
 from services.store.errors import LookupFailed
