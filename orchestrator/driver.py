@@ -358,7 +358,9 @@ class JobDriver:
         self._outgoing.append((self.keys.job_events(job.row_id), encode(event)))
 
     def _flush(self) -> None:
-        """Publish what the last change produced."""
+        """Serve parked workers again (results just counted lowered what they hold, so their
+        fair share may have room now), then publish what the last change produced."""
+        self.wake_leases()
         out, self._outgoing = self._outgoing, []
         for key, body in out:
             self.session.put(key, body)
@@ -386,8 +388,6 @@ class JobDriver:
         lost = self.sched.expire(now)
         for w in gone:
             lost += self.sched.release_worker(w)
-        if lost:
-            self.wake_leases()  # re-queued trials for parked workers
         with self.lock:
             failed: dict[str, list[Concluded]] = {}
             for job_id, trial_id, attempts in lost:
