@@ -37,13 +37,15 @@ def _data_dir(tmp_path: Path) -> Path:
 
 def test_a_release_1_data_directory_resumes_answers_and_reads(stack_factory, tmp_path):
     data = _data_dir(tmp_path)
-    st = stack_factory(workers=2, start=False)
+    st = stack_factory(workers=0, start=False)  # no worker yet: the counts read are the file's
     assert st.data_dir == data
     st.start()
     with Client(connect=st.endpoint, prefix=st.prefix, timeout=10) as dx:
         table, novelty = dx.job(TABLE_JOB), dx.job(NOVELTY_JOB)
         before = {TABLE_JOB: table.status().trials_done, NOVELTY_JOB: novelty.status().trials_done}
         assert before == {TABLE_JOB: 238, NOVELTY_JOB: 6}
+        for _ in range(2):
+            st.start_worker()
         until(lambda: table.status().trials_done >= before[TABLE_JOB] + 30
               and novelty.status().trials_done > before[NOVELTY_JOB], 90,
               "both interrupted jobs resumed")
