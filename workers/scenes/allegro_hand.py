@@ -6,8 +6,13 @@ has an abduction hinge (about x) and three flexion hinges (about y, positive clo
 object), capsule links and a sphere tip with a site where the Jacobian and the force are read.
 Every joint has a torque motor (the controller in `workers.control` computes the torques).
 The prism's long axis lies along y, so the fingers press on its two yz faces (paper, Fig. 3b).
-Contact settings follow FACTS.md (elliptic cone, impratio 10, noslip iterations: without them
-the fingertips cannot carry the object's weight at any stiffness).
+
+The scene is composed of parts: the grasp solver settings (`workers.scenes.solver`: without
+noslip the fingertips cannot carry the object's weight at any stiffness), a light, the hand
+(`add_hand`: palm, fingers, motors, tip sites) and the object (`workers.scenes.objects`). The
+fingers are their own part, not `hand_parts.add_finger`: that finger is another model (abduction
+and MCP hinges share one body, links start at the joint, position servos, a touch sensor), so
+sharing it would change this hand's bodies, masses and actuators.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import numpy as np
 
 from schemas.es import ObjectSpec
 from workers.scenes.objects import OBJECT_BODY, OBJECT_JOINT, add_object
+from workers.scenes.solver import grasp_solver
 
 FINGERS: tuple[str, ...] = ("index", "middle", "ring", "thumb")
 """Index first and thumb last, as eq. (1) numbers them (p_1 index, p_n thumb)."""
@@ -35,6 +41,14 @@ FINGER_PITCH_M = 0.035
 
 BASE_X_M = 0.045
 """Fingers' bases stand at x = +BASE_X_M, the thumb's at x = -BASE_X_M."""
+
+FINGER_BASES: dict[str, tuple[tuple[float, float, float], float]] = {
+    "index": ((BASE_X_M, FINGER_PITCH_M, 0.0), 1.0),
+    "middle": ((BASE_X_M, 0.0, 0.0), 1.0),
+    "ring": ((BASE_X_M, -FINGER_PITCH_M, 0.0), 1.0),
+    "thumb": ((-BASE_X_M, 0.0, 0.0), -1.0),
+}
+"""Each finger's base (hand frame, m) and flexion side: the thumb flexes about -y, toward +x."""
 
 JOINT_RANGES: dict[str, tuple[float, float]] = {
     "abd": (-0.47, 0.47),
@@ -84,37 +98,23 @@ def default_contacts(size_m: tuple[float, float, float]) -> np.ndarray:
     return np.array([[hx, p, 0.0], [hx, 0.0, 0.0], [hx, -p, 0.0], [-hx, 0.0, 0.0]])
 
 
-def build_hand(obj: ObjectSpec, timestep_s: float = 0.002) -> HandModel:
-    """Compile the hand with the free object `obj` placed at OBJECT_CENTRE_M."""
+def build_spec(obj: ObjectSpec, timestep_s: float = 0.002) -> mujoco.MjSpec:
+    """The hand holding the free object `obj` at OBJECT_CENTRE_M, as an MjSpec of its parts."""
     spec = mujoco.MjSpec()
     spec.compiler.degree = False
-    opt = spec.option
-    opt.timestep = timestep_s
-    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    opt.impratio = 10.0
-    opt.noslip_iterations = 10
-    opt.iterations = 100
+    grasp_solver(timestep_s).apply(spec)
     spec.worldbody.add_light(pos=[0, 0, 0.5], dir=[0, 0, -1])
-    palm = spec.worldbody.add_body(name="palm", pos=[0, 0, 0])
-    palm.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.07, 0.06, 0.01], pos=[0, 0, 0.01],
-                  contype=0, conaffinity=0, rgba=[0.2, 0.2, 0.2, 1])
-    bases = {
-        "index": ([BASE_X_M, FINGER_PITCH_M, 0.0], 1.0),
-        "middle": ([BASE_X_M, 0.0, 0.0], 1.0),
-        "ring": ([BASE_X_M, -FINGER_PITCH_M, 0.0], 1.0),
-        "thumb": ([-BASE_X_M, 0.0, 0.0], -1.0),
-    }
-    for finger in FINGERS:
-        pos, side = bases[finger]
-        limit = THUMB_TORQUE_LIMIT_NM if finger == "thumb" else TORQUE_LIMIT_NM
-        _add_finger(spec, palm, finger, pos, side, limit)
+    add_hand(spec)
     add_object(spec, obj, list(OBJECT_CENTRE_M), contact=CONTACT)
-    model = spec.compile()
+    return spec
+
+
+def build_hand(obj: ObjectSpec, timestep_s: float = 0.002) -> HandModel:
+    """Compile the hand with the free object `obj` placed at OBJECT_CENTRE_M."""
+    model = build_spec(obj, timestep_s).compile()
     names = [f"{f}_{j}" for f in FINGERS for j in JOINTS]
     jids = [model.joint(n).id for n in names]
-    limits = np.array([THUMB_TORQUE_LIMIT_NM if n.startswith("thumb") else TORQUE_LIMIT_NM
-                       for n in names])
+    limits = np.array([torque_limit(f) for f in FINGERS for _ in JOINTS])
     free = model.joint(OBJECT_JOINT).id
     return HandModel(
         model=model,
@@ -128,9 +128,31 @@ def build_hand(obj: ObjectSpec, timestep_s: float = 0.002) -> HandModel:
     )
 
 
-def _add_finger(spec: mujoco.MjSpec, palm: mujoco.MjsBody, finger: str, pos: list[float],
-                side: float, limit: float) -> None:
-    """One finger: abduction about x, three flexions about `side`*y, links hanging along -z."""
+def torque_limit(finger: str) -> float:
+    """The motor limit (N m) of each joint of `finger`."""
+    return THUMB_TORQUE_LIMIT_NM if finger == "thumb" else TORQUE_LIMIT_NM
+
+
+def add_hand(spec: mujoco.MjSpec) -> None:
+    """The hand part: the palm at the origin and the four fingers with their motors."""
+    palm = add_palm(spec)
+    for finger in FINGERS:
+        pos, side = FINGER_BASES[finger]
+        add_finger(spec, palm, finger, list(pos), side, torque_limit(finger))
+
+
+def add_palm(spec: mujoco.MjSpec) -> mujoco.MjsBody:
+    """The palm: a box above the finger bases that collides with nothing."""
+    palm = spec.worldbody.add_body(name="palm", pos=[0, 0, 0])
+    palm.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.07, 0.06, 0.01], pos=[0, 0, 0.01],
+                  contype=0, conaffinity=0, rgba=[0.2, 0.2, 0.2, 1])
+    return palm
+
+
+def add_finger(spec: mujoco.MjSpec, palm: mujoco.MjsBody, finger: str, pos: list[float],
+               side: float, limit: float) -> None:
+    """One finger: abduction about x, three flexions about `side`*y, links hanging along -z,
+    a torque motor of +-`limit` per joint and the tip's geom and site `{finger}_tip`."""
     body = palm.add_body(name=f"{finger}_base", pos=pos, gravcomp=1.0)
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[LINK_RADIUS_M, 0, 0], mass=0.01,
                   contype=0, conaffinity=0, rgba=[0.1, 0.1, 0.1, 1])

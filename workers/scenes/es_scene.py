@@ -1,7 +1,5 @@
-"""The ES scene: the hand, one object and the solver settings that hold a fingertip grasp.
-
-Settings (FACTS.md, hand probes): elliptic friction cone, impratio 10 and 10 noslip iterations
-hold the grasp; MuJoCo's defaults (pyramidal cone, impratio 1, no noslip) drop it within seconds.
+"""The ES scene, composed of parts: the registered hand, one object, an optional fixture and
+the solver settings that hold a fingertip grasp (`workers.scenes.solver.grasp_solver`).
 """
 
 from __future__ import annotations
@@ -20,6 +18,7 @@ from workers.scenes.objects import (
     add_hex_hole,
     add_object,
 )
+from workers.scenes.solver import grasp_solver
 
 
 def contact_params(torsional: float) -> dict:
@@ -55,13 +54,7 @@ def build_spec(scene: EsScene) -> mujoco.MjSpec:
     """The MjSpec of a scene (export it with `.to_xml()` to look at it in MuJoCo's viewer)."""
     spec = mujoco.MjSpec()
     spec.modelname = "es_scene"
-    opt = spec.option
-    opt.timestep = scene.timestep_s
-    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    opt.impratio = 10.0
-    opt.noslip_iterations = 10
-    opt.iterations = 100
+    grasp_solver(scene.timestep_s).apply(spec)
     contact = contact_params(scene.hand.torsional_friction)
     hand_of(scene.hand).build(spec, scene.hand, contact=contact)
     add_object(spec, scene.object, [0.0, 0.0, -0.09], contact=contact)

@@ -6,6 +6,10 @@ the distal joint and the fingertip; one prism whose cross-section is the shape's
 slide-x / slide-z / hinge joints so it slides, lifts and tips within the plane; and a fixed
 camera ~20 cm away and ~7 cm above the mat looking along +y. Lengths in the specs are mm;
 MuJoCo works in metres.
+
+`build_spec` composes the parts: solver settings (`workers.scenes.solver`, MuJoCo's contact
+defaults), render settings and the camera (`workers.scenes.camera`), the mat (`add_mat`), the
+finger (`add_finger`) and the prism (`add_prism`).
 """
 
 from __future__ import annotations
@@ -17,6 +21,8 @@ import mujoco
 import numpy as np
 
 from schemas.novelty import ObjectPose, PushWorld, ShapeSpec
+from workers.scenes.camera import add_camera, set_render
+from workers.scenes.solver import SolverSettings
 
 CAMERA = "webcam"
 OBJECT_BODY = "object"
@@ -33,6 +39,8 @@ COLORS = {"white": [1.0, 1.0, 1.0, 1.0], "yellow": [1.0, 0.9, 0.2, 1.0]}
 FINGER_RGBA = [0.12, 0.12, 0.12, 1.0]
 TIP_LED_RGBA = [1.0, 0.1, 0.1, 1.0]
 DISTAL_LED_RGBA = [0.1, 0.3, 1.0, 1.0]
+HEADLIGHT = (0.35, 0.6, 0.0)
+"""Headlight ambient, diffuse and specular intensities (grey light, no specular highlights)."""
 
 # Collision bits: the mat (1) meets objects and finger, objects (1) meet all, the finger (2)
 # meets objects and mat but not itself; markers meet nothing.
@@ -66,34 +74,35 @@ def shape_mass_g(shape: ShapeSpec) -> float:
     return area_mm2 * shape.depth_mm * shape.density_g_cm3 / 1000.0
 
 
+def camera_position_mm(world: PushWorld) -> tuple[float, float, float]:
+    """The webcam's position: in front of the finger's base, `camera_distance_mm` toward -y."""
+    return (world.base_x_mm, -world.camera_distance_mm, world.camera_height_mm)
+
+
 def build_spec(world: PushWorld, shape: ShapeSpec | None) -> mujoco.MjSpec:
     """The workspace as an MjSpec; `shape` None leaves the mat empty (motor babbling)."""
     spec = mujoco.MjSpec()
     spec.compiler.degree = False
-    spec.option.timestep = world.timestep_s
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.visual.global_.offwidth = max(640, world.image_width)
-    spec.visual.global_.offheight = max(480, world.image_height)
-    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
-    spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
-    spec.visual.headlight.specular = [0.0, 0.0, 0.0]
-    mm = 1e-3
+    SolverSettings(timestep_s=world.timestep_s).apply(spec)
+    set_render(spec, world.image_width, world.image_height, HEADLIGHT)
+    add_mat(spec, world)
+    add_camera(spec, CAMERA, [v * 1e-3 for v in camera_position_mm(world)], world.fovy_deg)
+    add_finger(spec, world)
+    if shape is not None:
+        add_prism(spec, world, shape)
+    return spec
 
+
+def add_mat(spec: mujoco.MjSpec, world: PushWorld) -> None:
+    """The fixture: a black box whose top face (z = 0) is the mat the finger and prism meet."""
+    mm = 1e-3
     spec.worldbody.add_geom(
         name="mat", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, 0, -5 * mm],
         size=[world.mat_half_length_mm * mm, 45 * mm, 5 * mm], rgba=[0.02, 0.02, 0.02, 1],
         friction=[world.friction_mat, 0.005, 0.0001], **_MAT)
-    spec.worldbody.add_camera(
-        name=CAMERA, pos=[world.base_x_mm * mm, -world.camera_distance_mm * mm,
-                          world.camera_height_mm * mm],
-        quat=[math.sqrt(0.5), math.sqrt(0.5), 0, 0], fovy=world.fovy_deg)
-    _add_finger(spec, world)
-    if shape is not None:
-        _add_prism(spec, world, shape)
-    return spec
 
 
-def _add_finger(spec: mujoco.MjSpec, world: PushWorld) -> None:
+def add_finger(spec: mujoco.MjSpec, world: PushWorld) -> None:
     """Three links on hinges about -y (counter-clockwise as seen), position servos, LEDs."""
     mm = 1e-3
     parent = spec.worldbody.add_body(
@@ -132,7 +141,7 @@ def _add_finger(spec: mujoco.MjSpec, world: PushWorld) -> None:
         parent = body
 
 
-def _add_prism(spec: mujoco.MjSpec, world: PushWorld, shape: ShapeSpec) -> None:
+def add_prism(spec: mujoco.MjSpec, world: PushWorld, shape: ShapeSpec) -> None:
     """The object: a convex prism mesh on slide-x, slide-z and hinge (-y) joints."""
     mm = 1e-3
     poly = centred_polygon(shape) * mm
@@ -165,8 +174,7 @@ class CameraModel:
     def of(cls, world: PushWorld) -> CameraModel:
         """The calibration that the world's camera has (fovy is MuJoCo's vertical field)."""
         f = world.image_height / 2.0 / math.tan(math.radians(world.fovy_deg) / 2.0)
-        return cls(world.image_width, world.image_height, f,
-                   (world.base_x_mm, -world.camera_distance_mm, world.camera_height_mm))
+        return cls(world.image_width, world.image_height, f, camera_position_mm(world))
 
     def project(self, xz_mm: np.ndarray, plane_y_mm: float) -> np.ndarray:
         """Pixels (N, 2) of plane points (N, 2: x, z mm) lying at depth y = plane_y_mm."""
