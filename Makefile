@@ -15,7 +15,7 @@ install: $(VENV)/.installed
 demo: install  ## learn a small ES table on the embedded stack (router, SQLite, N workers)
 	$(VENV)/bin/dexlab demo
 
-TEST_WORKERS ?= 2
+TEST_WORKERS ?= 3
 test: install  ## the whole test suite, on TEST_WORKERS processes (each test has its own ports)
 	$(VENV)/bin/pytest -q -n $(TEST_WORKERS)
 

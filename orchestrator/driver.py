@@ -40,6 +40,9 @@ from schemas.versions import CHECKPOINT_VERSION
 
 log = logging.getLogger(__name__)
 
+DEPARTED_S = 600.0
+"""How long a worker whose token went is remembered as gone (leased nothing meanwhile)."""
+
 Concluded = tuple[str, TrialResult | None, str | None, str | None]
 """(trial id, result or None, error, worker id) of one counted trial."""
 
@@ -97,6 +100,9 @@ class JobDriver:
                                           daemon=True)]
         self._dead_since: dict[str, float] = {}
         self.alive: set[str] = set()
+        self.departed: dict[str, float] = {}
+        """Workers whose token went and has not come back (when), leased nothing; kept
+        `DEPARTED_S`."""
         self._stored = threading.Event()  # new primitives are committed to the outbox
         self._finish_due = False  # a job may be finished (its learner done, its outbox empty)
         self._retry: set[str] = set()  # jobs reloaded after a failed commit, to pump again
@@ -448,9 +454,10 @@ class JobDriver:
             if alive:
                 self.alive.add(worker_id)
                 self._dead_since.pop(worker_id, None)
+                self.departed.pop(worker_id, None)
             else:
                 self.alive.discard(worker_id)
-                self._dead_since[worker_id] = time.time()
+                self._dead_since[worker_id] = self.departed[worker_id] = time.time()
 
     # background -------------------------------------------------------------------------
     def _tick(self, now: float) -> None:
@@ -460,6 +467,8 @@ class JobDriver:
             gone = [w for w, t in self._dead_since.items() if now - t >= self.cfg.worker_grace_s]
             for w in gone:
                 del self._dead_since[w]
+            for w in [w for w, t in self.departed.items() if now - t >= DEPARTED_S]:
+                del self.departed[w]
         lost = self.sched.expire(now)
         for w in gone:
             lost += self.sched.release_worker(w)

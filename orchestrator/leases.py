@@ -48,9 +48,10 @@ class LeaseDesk:
     """Answers lease queries from the scheduler's queues; parks them while there is no work."""
 
     def __init__(self, sched: Scheduler, live_workers: Callable[[], int],
-                 max_parked: int = 4096) -> None:
+                 max_parked: int = 4096, gone: Callable[[str], bool] = lambda w: False) -> None:
         self.sched = sched
         self.live_workers = live_workers
+        self.gone = gone
         self.max_parked = max_parked
         self._parked: dict[str, _Parked] = {}  # by worker id: one parked query per worker
         self._lock = threading.Lock()
@@ -79,7 +80,11 @@ class LeaseDesk:
         return None
 
     def _grant(self, req: LeaseRequest, kinds: set[str]) -> list[Grant]:
-        """Up to the worker's credit, capped at its fair share of the work out and queued."""
+        """Up to the worker's credit, capped at its fair share of the work out and queued; none
+        to a worker whose liveliness token went (a lease granted after its leases were released
+        would wait out `lease_s`)."""
+        if self.gone(req.worker_id):
+            return []
         share = self.sched.fair_share(req.worker_id, kinds, self.live_workers())
         if share == 0:
             return []
@@ -112,6 +117,14 @@ class LeaseDesk:
                 self._parked[worker] = p
                 return
         reply_bytes(p.query, EMPTY)  # the worker asked anew meanwhile
+
+    def forget(self, worker_id: str) -> None:
+        """Answer 'none' to the parked query of a worker whose token went, so that no later
+        wake leases trials to it."""
+        with self._lock:
+            p = self._parked.pop(worker_id, None)
+        if p is not None:
+            reply_bytes(p.query, EMPTY)
 
     def expire(self, now: float) -> None:
         """Answer 'none' to parked queries whose wait is over."""

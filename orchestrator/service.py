@@ -53,7 +53,7 @@ class Orchestrator:
         self.db = JobDB(config.data_dir / config.shard.db_name)
         self.sched = Scheduler()
         self.desk = LeaseDesk(self.sched, lambda: len(self.driver.alive),
-                              config.max_parked_leases)
+                              config.max_parked_leases, lambda w: w in self.driver.departed)
         self.driver = JobDriver(session, self.keys, self.db, self.sched, self.desk.wake,
                                 config.driver)
         self.api = JobsApi(session, self.keys, self.driver, self.shard,
@@ -108,8 +108,10 @@ class Orchestrator:
         self.driver.offer(batch.outcomes)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        self.driver.worker_changed(Keys.last(str(sample.key_expr)),
-                                   sample.kind == zenoh.SampleKind.PUT)
+        worker, alive = Keys.last(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT
+        self.driver.worker_changed(worker, alive)
+        if not alive:
+            self.desk.forget(worker)
 
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import signal
 import sqlite3
+import threading
 import time
 from pathlib import Path
 
@@ -135,6 +136,31 @@ def test_a_worker_that_dies_holding_a_batch_has_every_trial_reissued(services):
         status = job.wait(timeout=30)
         assert status.state == "done" and status.trials_done == 6
         assert counted(st.data_dir, job.id) == {"done": 6}
+        w2.die()
+
+
+def test_a_worker_whose_token_went_is_leased_nothing_parked_or_asking(services):
+    st, orchestrator = services
+    orchestrator()
+    with Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        w1 = PlayedWorker(st.endpoint, st.keys, "w1")
+        parked: list[list[Lease]] = []
+        asking = threading.Thread(target=lambda: parked.append(w1.lease(6, wait_s=5.0)))
+        asking.start()  # parked: there is no work yet
+        time.sleep(0.5)
+        w1.token.undeclare()  # its token goes while its query is parked (a SIGKILLed worker)
+        time.sleep(0.5)
+        job = dx.submit(NullJob(trials=6, width=6))
+        asking.join(timeout=10)
+        assert parked == [[]]  # answered 'none' when the token went, not served the new work
+        assert w1.lease(6) == []  # and a query that still comes from it gets nothing
+        w2 = PlayedWorker(st.endpoint, st.keys, "w2")
+        got: list[Lease] = []
+        until(lambda: got.extend(w2.lease(6)) or len(got) == 6, 10, "w2 was not leased the job")
+        assert all(le.attempt == 1 for le in got)  # none waited out a lease on the gone worker
+        w2.put([w2.outcome(le) for le in got])
+        assert job.wait(timeout=30).trials_done == 6
+        w1.session.close()
         w2.die()
 
 

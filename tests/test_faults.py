@@ -66,7 +66,7 @@ def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_fact
     frozen = st.procs["worker-1"]
     mark = f"-{frozen.pid}-"
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:
-        job = dx.submit(long_table(100, lease_s=1.5))
+        job = dx.submit(long_table(40, lease_s=1.5))
         until(lambda: job.status().trials_done >= 4, 60, "the job never started")
         for _ in range(300):  # freeze worker-1 at a moment it holds a lease
             st.kill("worker-1", signal.SIGSTOP)

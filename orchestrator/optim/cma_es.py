@@ -12,7 +12,6 @@ import pickle
 from collections.abc import Sequence
 from typing import Any
 
-import cma
 import numpy as np
 
 from orchestrator.optim.base import STEP_BOUNDS, as_loss
@@ -44,6 +43,9 @@ class CmaES:
     def __init__(self, x0: Sequence[float], sigma0: float, *, target: float | None = None,
                  max_generations: int = 80, popsize: int = POPSIZE,
                  rng: np.random.Generator | int = 0) -> None:
+        import cma  # here, not at the top: pycma pulls in scipy.stats and matplotlib (0.7 s of
+        # CPU), which every orchestrator start would pay for a learner few jobs use
+
         gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         opts = {"popsize": popsize, "maxiter": max_generations, "verbose": -9,
                 "maxstd": STEP_BOUNDS[1], "minstd": STEP_BOUNDS[0],
