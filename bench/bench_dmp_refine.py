@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from dexlab.reproduce.solak import PAPER_TABLE2, _conditions
+from dexlab.reproduce.solak import PAPER_TABLE2, conditions
 from orchestrator.learners.dmp import DmpDemonstrateLearner
 from orchestrator.learners.dmp_refine import DmpRefineLearner
 from orchestrator.local import run_local
@@ -44,7 +44,7 @@ TOO_STIFF = VsfSettings(stiffness=14_000.0, adaptive_gain=0.0)
 
 def rows() -> list[tuple[str, str, dict[str, Any]]]:
     """(name, demonstration, dmp_refine conditions) of every row."""
-    table2 = [(c.name, c.demo, c.job) for group in _conditions() for c in group
+    table2 = [(c.name, c.demo, c.job) for group in conditions() for c in group
               if c.name in PAPER_TABLE2]
     best = table2[0][2]
     return [*table2, ("own: slide, lift and yaw", "own", best),

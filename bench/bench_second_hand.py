@@ -33,7 +33,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from dexlab.reproduce.fuentes import GOALS, NOISE, THRESHOLD, WEIGHTS, _executor
+from dexlab.reproduce.fuentes import GOALS, NOISE, THRESHOLD, WEIGHTS
 from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner, pose_errors, quality
 from orchestrator.learners.es_apply import EsApplyLearner
 from orchestrator.learners.es_warm import expected_distance, warm_step
@@ -52,6 +52,7 @@ from schemas.es import (
     OptimizerSpec,
 )
 from schemas.store import Primitive, Provenance
+from workers.executors.es import process_executor
 from workers.grasp import STATE, grasp
 from workers.scenes.hands import vf_of
 
@@ -67,7 +68,7 @@ POSE_WEIGHTS = np.sqrt(np.asarray(WEIGHTS[:6], dtype=float))
 def pose_change(hand: HandSpec, command: list[float]) -> np.ndarray:
     """The noise-free 6-D pose change (mm, deg) one command gives the default box on `hand`."""
     request = EsTrialRequest(scene=EsScene(hand=hand), command=command, noise=QUIET)
-    return np.asarray(_executor().run(request).true_perception[:6])
+    return np.asarray(process_executor().run(request).true_perception[:6])
 
 
 def tip_jacobians(hand: HandSpec) -> list[np.ndarray]:
@@ -128,7 +129,7 @@ def learn_source(seed: int, generations: int) -> tuple[list[Primitive], dict[str
     spec = EsTableJob(seed=seed, hand=SOURCE, goals=GOALS, table=TABLE, weights=WEIGHTS,
                       noise=NOISE, optimizer=OptimizerSpec(threshold=THRESHOLD,
                                                            max_generations=generations))
-    learner = run_local(EsTableLearner(spec), _executor().run)
+    learner = run_local(EsTableLearner(spec), process_executor().run)
     prov = Provenance(job_id=f"source-{seed}", job_kind="es_table", created_at=float(seed))
     primitives = [Primitive(id=f"source-{seed}.{p.key}", table=TABLE, data=p.data,
                             provenance=prov, quality=p.quality)
@@ -140,7 +141,8 @@ def carry(table: list[Primitive], goal: EsGoal, seed: int) -> EsApplyResult:
     """`es_apply` on allegro4 of the table learned on utah_mit (the carried lookup)."""
     spec = EsApplyJob(seed=seed, scene=EsScene(hand=TARGET), goal=goal, table=TABLE,
                       weights=WEIGHTS, noise=NOISE, threshold=THRESHOLD)
-    learner = run_local(EsApplyLearner.create(spec, {p.id: p for p in table}), _executor().run)
+    learner = run_local(EsApplyLearner.create(spec, {p.id: p for p in table}),
+                        process_executor().run)
     if learner.failure is not None:
         raise RuntimeError(learner.failure)
     return EsApplyResult.model_validate(learner.result())
@@ -154,12 +156,12 @@ def learn_target(goal: EsGoal, seed: int, generations: int, method: str,
                               x0=x0, **({} if step is None else {"sigma0": step, "lambda0": step}))
     spec = EsPrimitiveJob(seed=seed, scene=EsScene(hand=TARGET), goal=goal, table=TABLE,
                           weights=WEIGHTS, noise=NOISE, optimizer=optimizer)
-    return run_local(EsPrimitiveLearner(spec), _executor().run).result()
+    return run_local(EsPrimitiveLearner(spec), process_executor().run).result()
 
 
 def grasp_f(goal: EsGoal, seed: int) -> float:
     """f of the zero command on allegro4 (the grasp itself) for `goal`: the warm rule's f(0)."""
-    r = _executor().run(EsTrialRequest(scene=EsScene(hand=TARGET), noise=NOISE, seed=seed))
+    r = process_executor().run(EsTrialRequest(scene=EsScene(hand=TARGET), noise=NOISE, seed=seed))
     return quality(np.asarray([*goal.pose, *r.grasp_forces]), np.asarray(r.perception),
                    np.asarray(WEIGHTS, dtype=float))
 

@@ -18,7 +18,6 @@ entries; errors are those of the final command's noise-free pose. Run:
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import sys
 import time
@@ -42,7 +41,7 @@ from schemas.es import (
     WarmStart,
 )
 from schemas.store import Primitive, Provenance
-from workers.executors.es import EsTrialExecutor
+from workers.executors.es import process_executor
 
 BOX_40 = ObjectSpec(shape="box", size_mm=(60, 40, 40), mass_g=75, name="box 60x40x40")
 BOX_45 = ObjectSpec(shape="box", size_mm=(60, 45, 40), mass_g=83, name="box 60x45x40")
@@ -60,12 +59,6 @@ boxes 5 mm apart across the grip with a 47 mm one."""
 
 TABLE = "warm-bench"
 THRESHOLD = -25.0
-
-
-@functools.cache
-def _executor() -> EsTrialExecutor:
-    """One executor per process (it caches the compiled models and grasps by scene)."""
-    return EsTrialExecutor()
 
 
 def _entry_row(e: dict[str, Any]) -> dict[str, Any]:
@@ -91,7 +84,7 @@ def _table(seed: int, objects: list[ObjectSpec], goals: list[EsGoal],
                       weights=WEIGHTS, noise=NOISE, table=TABLE,
                       warm_start=WarmStart(mode=mode))  # type: ignore[arg-type]
     t0 = time.perf_counter()
-    learner = run_local(EsTableLearner(spec), _executor().run)
+    learner = run_local(EsTableLearner(spec), process_executor().run)
     result = learner.result()
     stored = [Primitive(id=f"seed{seed}.{p.key}", table=TABLE, quality=p.quality,
                         provenance=Provenance(job_id=f"seed{seed}", job_kind="es_table",
@@ -109,7 +102,7 @@ def _primitive(seed: int, obj: ObjectSpec, goal: EsGoal, optimizer: OptimizerSpe
                           warm_start=warm)
     learner = EsPrimitiveLearner.create(spec, {p.id: p for p in table or []})
     return {"mode": "off" if table is None else "table", "goal_name": goal.name,
-            **_entry_row(run_local(learner, _executor().run).result())}
+            **_entry_row(run_local(learner, process_executor().run).result())}
 
 
 def one_seed(seed: int, objects: str, goal_names: list[str], generations: int, method: str
@@ -200,7 +193,7 @@ def demo_table() -> None:
         spec = EsTableJob(name="demo table", objects=demo.PROTOTYPES, goals=demo.GOALS,
                           table="demo", optimizer=OptimizerSpec(max_generations=300),
                           warm_start=WarmStart(mode=mode))  # type: ignore[arg-type]
-        result = run_local(EsTableLearner(spec), _executor().run).result()
+        result = run_local(EsTableLearner(spec), process_executor().run).result()
         print(f"{mode}: {result['trials']} trials, generations "
               f"{[e['generations'] for e in result['entries']]}")
 

@@ -29,14 +29,14 @@ from dexlab.reproduce.fuentes import (
     TABLE_NAME,
     THRESHOLD,
     WEIGHTS,
-    _executor,
-    _fmt_trials,
-    _quantiles,
+    fmt_trials,
+    quantiles,
     trials_to,
 )
 from orchestrator.learners.es import EsPrimitiveLearner, pose_errors
 from orchestrator.local import run_local
 from schemas.es import EsPrimitiveJob, OptimizerSpec
+from workers.executors.es import process_executor
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "before": {"step_schedule": "every_generation", "sigma0": 0.05, "lambda0": 0.05,
@@ -84,7 +84,7 @@ def _run(variant: str, goal_name: str, seed: int, generations: int) -> dict[str,
                                                   max_generations=generations),
                           weights=WEIGHTS, noise=NOISE, table=TABLE_NAME)
     t0 = time.perf_counter()
-    result = run_local(EsPrimitiveLearner(spec), _executor().run).result()
+    result = run_local(EsPrimitiveLearner(spec), process_executor().run).result()
     return {"variant": variant, "goal": goal_name, "seed": seed, "result": result,
             "wall_s": time.perf_counter() - t0}
 
@@ -97,13 +97,13 @@ def _row(variant: str, runs: list[dict[str, Any]], generations: int) -> dict[str
     for level in LEVELS:
         t = [trials_to("modified_es", h, level) for h in hist]
         gens[level] = [float("inf") if v is None else v / 3 for v in t]
-    per_goal = {g.name: _quantiles([v for v, r in zip(gens[PAPER_THRESHOLD], runs, strict=True)
+    per_goal = {g.name: quantiles([v for v, r in zip(gens[PAPER_THRESHOLD], runs, strict=True)
                                     if r["goal"] == g.name])[1]
                 for g in GOALS if any(r["goal"] == g.name for r in runs)}
     errors = [pose_errors(r["result"]["pose_goal"], r["result"]["true_perception"])
               for r in runs if r["result"].get("true_perception")]
     return {"variant": variant, "n": len(runs), "f_at": f_at,
-            "median": {lv: _quantiles(v)[1] for lv, v in gens.items()},
+            "median": {lv: quantiles(v)[1] for lv, v in gens.items()},
             "reached": {lv: sum(np.isfinite(v)) for lv, v in gens.items()},
             "per_goal": per_goal, "budget": generations,
             "pos_mm": float(np.median([e[0] for e in errors])),
@@ -123,9 +123,9 @@ def _markdown(rows: list[dict[str, Any]]) -> list[str]:
         b = r["budget"]
         lines.append(
             f"| {r['variant']} | " + " | ".join(f"{r['f_at'][g]:.0f}" for g in AT_GENERATIONS)
-            + " | " + " | ".join(f"{_fmt_trials(r['median'][lv], b)} ({r['reached'][lv]}/"
+            + " | " + " | ".join(f"{fmt_trials(r['median'][lv], b)} ({r['reached'][lv]}/"
                                  f"{r['n']})" for lv in LEVELS)
-            + " | " + " | ".join(_fmt_trials(r["per_goal"][g], b) for g in goals)
+            + " | " + " | ".join(fmt_trials(r["per_goal"][g], b) for g in goals)
             + f" | {r['pos_mm']:.2f} | {r['orient_deg']:.2f} | {r['wall_s']:.1f} |")
     return lines
 

@@ -27,15 +27,15 @@ from dexlab.reproduce.fuentes import (
     TABLE_NAME,
     THRESHOLD,
     WEIGHTS,
-    _executor,
-    _fmt_trials,
-    _quantiles,
-    _true_f,
+    fmt_trials,
+    quantiles,
     trials_to,
+    true_f,
 )
 from orchestrator.learners.es import EsPrimitiveLearner, pose_errors
 from orchestrator.local import run_local
 from schemas.es import EsPrimitiveJob, OptimizerSpec
+from workers.executors.es import process_executor
 
 SWEEP_GOALS = ("+x", "+y", "-z")
 """Three of Table 2's goals: +25 mm x, +25 mm y, -10 mm z."""
@@ -67,7 +67,7 @@ def _run(setting: Setting, goal_name: str, seed: int, generations: int) -> dict[
                                                   max_generations=generations),
                           weights=WEIGHTS, noise=NOISE, table=TABLE_NAME)
     t0 = time.perf_counter()
-    result = run_local(EsPrimitiveLearner(spec), _executor().run).result()
+    result = run_local(EsPrimitiveLearner(spec), process_executor().run).result()
     return {"setting": setting, "goal": goal_name, "seed": seed, "result": result,
             "wall_s": time.perf_counter() - t0}
 
@@ -78,11 +78,11 @@ def _row(setting: Setting, runs: list[dict[str, Any]], generations: int) -> dict
     gens = [float("inf") if t is None else t / 3 for t in trials]
     errors = [pose_errors(r["result"]["pose_goal"], r["result"]["true_perception"])
               if r["result"].get("true_perception") else (float("nan"),) * 2 for r in runs]
-    per_goal = {g: _quantiles([v for v, r in zip(gens, runs, strict=True) if r["goal"] == g])[1]
+    per_goal = {g: quantiles([v for v, r in zip(gens, runs, strict=True) if r["goal"] == g])[1]
                 for g in SWEEP_GOALS if any(r["goal"] == g for r in runs)}
     return {"setting": setting, "n": len(runs), "reached": sum(t is not None for t in trials),
-            "median": _quantiles(gens)[1], "iqr": _quantiles(gens)[::2], "per_goal": per_goal,
-            "verified": sum(_true_f(r["result"]) >= THRESHOLD for r in runs),
+            "median": quantiles(gens)[1], "iqr": quantiles(gens)[::2], "per_goal": per_goal,
+            "verified": sum(true_f(r["result"]) >= THRESHOLD for r in runs),
             "pos_mm": float(np.nanmedian([e[0] for e in errors])),
             "orient_deg": float(np.nanmedian([e[1] for e in errors])),
             "wall_s": float(np.mean([r["wall_s"] for r in runs])), "budget": generations}
@@ -101,9 +101,9 @@ def _markdown(rows: list[dict[str, Any]]) -> list[str]:
         b = r["budget"]
         mark = " (default)" if r["setting"] == default else ""
         lines.append(
-            f"| {s:g}{mark} | {lam:g} | {c:g} | {w} | {_fmt_trials(r['median'], b)} | "
-            f"{_fmt_trials(r['iqr'][0], b)}-{_fmt_trials(r['iqr'][1], b)} | "
-            + " | ".join(_fmt_trials(r["per_goal"].get(g, float("nan")), b)
+            f"| {s:g}{mark} | {lam:g} | {c:g} | {w} | {fmt_trials(r['median'], b)} | "
+            f"{fmt_trials(r['iqr'][0], b)}-{fmt_trials(r['iqr'][1], b)} | "
+            + " | ".join(fmt_trials(r["per_goal"].get(g, float("nan")), b)
                          for g in SWEEP_GOALS)
             + f" | {r['reached']}/{r['n']} | {r['verified']}/{r['n']} | {r['pos_mm']:.2f} | "
             f"{r['orient_deg']:.2f} | {r['wall_s']:.1f} |")

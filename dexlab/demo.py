@@ -25,6 +25,7 @@ import numpy as np
 from client import Client
 from orchestrator.learners.es import pose_errors
 from schemas.es import EsGoal, EsTableJob, ObjectSpec, OptimizerSpec
+from services.recorder import wait_recorded
 from services.stack import Stack
 
 PROTOTYPES = [ObjectSpec(shape="box", size_mm=(60, 40, 40), mass_g=75, name="box-40"),
@@ -73,6 +74,8 @@ def run(out: Path, workers: int = 2, port: int = 7447, generations: int = 300,
         entries = status.result["entries"]
         applied = dx.apply(NEW_OBJECT, GOALS[0], "demo", seed=1, timeout=120)
         record_dir = stack.data_dir / "records"
+        if not wait_recorded([s.job_id for s in dx.jobs()], record_dir):
+            print(f"the recorder had not finished every recording in {record_dir}")
 
     lines = ["# Dexlab demo: an ES primitive table and a new object", "",
              f"Learned {len(entries)} entries in {learn_s:.0f} s with {workers} workers "

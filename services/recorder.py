@@ -26,7 +26,7 @@ import threading
 import time
 import uuid
 from collections import OrderedDict, deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from contextlib import suppress
 from dataclasses import dataclass, field
 from enum import Enum
@@ -740,6 +740,22 @@ def summarize_job(paths: list[Path]) -> dict[str, Any]:
             "segments": len(files), "finished": all(s["finished"] for s in files),
             "channels": channels, "messages": sum(channels.values()),
             "final_state": states[-1] if states else None, "files": files}
+
+
+def wait_recorded(job_ids: Iterable[str], records: Path, timeout_s: float = 10.0) -> bool:
+    """Wait until every job's recording is finished (the recorder finishes a job's file
+    `final_grace_s` after its final event), so a stack stopped next keeps whole records; False
+    when `timeout_s` passed first."""
+    deadline = time.monotonic() + timeout_s
+    pending = list(job_ids)
+    while True:
+        pending = [j for j in pending
+                   if not (files := segments(j, records)) or not summarize_job(files)["finished"]]
+        if not pending:
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
 
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None,

@@ -16,7 +16,6 @@ per seed gives trials to every threshold and the final quality at equal budget.
 
 from __future__ import annotations
 
-import functools
 import json
 import socket
 import time
@@ -51,7 +50,7 @@ from schemas.es import (
 )
 from schemas.store import Primitive, Provenance
 from services.stack import Stack
-from workers.executors.es import EsTrialExecutor
+from workers.executors.es import process_executor
 
 GOALS = [EsGoal(pose=(25, 0, 0, 0, 0, 0), name="+x"), EsGoal(pose=(-25, 0, 0, 0, 0, 0), name="-x"),
          EsGoal(pose=(0, 25, 0, 0, 0, 0), name="+y"), EsGoal(pose=(0, -25, 0, 0, 0, 0), name="-y"),
@@ -133,12 +132,6 @@ FULL = Budget(goals=tuple(g.name for g in GOALS), table_generations=300,
 QUICK = Budget(goals=("+x", "-z"), table_generations=60, compare_generations=60, seeds=2)
 
 
-@functools.cache
-def _executor() -> EsTrialExecutor:
-    """One executor per process (it caches the compiled models and grasps by scene)."""
-    return EsTrialExecutor()
-
-
 def _learn_table(index: int, obj: ObjectSpec, goals: list[EsGoal], generations: int
                  ) -> dict[str, Any]:
     """Learn one prototype's row of table 1 with the modified ES, stopping at PAPER_THRESHOLD
@@ -148,7 +141,7 @@ def _learn_table(index: int, obj: ObjectSpec, goals: list[EsGoal], generations: 
                                               max_generations=generations),
                       weights=WEIGHTS, noise=NOISE, table=TABLE_NAME)
     t0 = time.perf_counter()
-    learner = run_local(EsTableLearner(spec), _executor().run)
+    learner = run_local(EsTableLearner(spec), process_executor().run)
     return {"kind": "table", "index": index, "result": learner.result(),
             "primitives": [p.data for p in learner.take_primitives()],
             "wall_s": time.perf_counter() - t0}
@@ -161,7 +154,7 @@ def _learn_primitive(method: str, goal: EsGoal, seed: int, generations: int) -> 
                                                   max_generations=generations),
                           weights=WEIGHTS, noise=NOISE, table=TABLE_NAME)
     t0 = time.perf_counter()
-    result = run_local(EsPrimitiveLearner(spec), _executor().run).result()
+    result = run_local(EsPrimitiveLearner(spec), process_executor().run).result()
     return {"kind": "compare", "method": method, "goal": goal.name, "seed": seed,
             "result": result, "wall_s": time.perf_counter() - t0}
 
@@ -175,7 +168,7 @@ def trials_to(method: str, history: list[float], threshold: float) -> int | None
     return TRIALS_PER_GENERATION[method] * generations + (method == "one_plus_one")
 
 
-def _true_f(result: dict[str, Any]) -> float:
+def true_f(result: dict[str, Any]) -> float:
     """f of the final command's noise-free perception (drops penalised as in the learner)."""
     if not result.get("true_perception"):
         return float("-inf")
@@ -201,18 +194,19 @@ def generations_to(runs: list[dict[str, Any]], threshold: float) -> tuple[float,
     sel = [r["result"]["history"] for r in runs if r["method"] == "modified_es"]
     gens = [trials_to("modified_es", h, threshold) for h in sel]
     values = [float("inf") if g is None else g / 3 for g in gens]
-    med = _quantiles(values)[1] if values else float("nan")
+    med = quantiles(values)[1] if values else float("nan")
     return med, sum(g is not None for g in gens), len(sel)
 
 
-def _quantiles(values: list[float]) -> tuple[float, float, float]:
+def quantiles(values: list[float]) -> tuple[float, float, float]:
     """25th, 50th and 75th percentiles by the empirical CDF (no interpolation, so a run that
     never reached the threshold, counted as infinite, is never averaged with a finite one)."""
     q = np.quantile(np.asarray(values, dtype=float), [0.25, 0.5, 0.75], method="inverted_cdf")
     return float(q[0]), float(q[1]), float(q[2])
 
 
-def _fmt_trials(v: float, budget: int) -> str:
+def fmt_trials(v: float, budget: int) -> str:
+    """A count of trials or generations, or `>budget` for a run that never got there."""
     return f">{budget}" if not np.isfinite(v) else f"{v:.0f}"
 
 
@@ -250,7 +244,7 @@ def _table2(entries: list[dict[str, Any]], budget: Budget) -> list[str]:
         lines.append(
             f"| {e['goal']} {_vec(goal, 0)} | {_vec(e['perception'][:6])} | "
             f"{_vec(e['true_perception'][:6])} | {pm:.2f} / {pt:.2f} | {om:.2f} / {ot:.2f} | "
-            f"{_true_f(e):.1f} | {' / '.join(f'{v:.0f}' for v in f_terms(e))} | "
+            f"{true_f(e):.1f} | {' / '.join(f'{v:.0f}' for v in f_terms(e))} | "
             + " | ".join(gtxt[t] for t in THRESHOLDS) + f" | {_vec(paper)} | "
             f"{ppe:.2f} | {poe:.2f} | {row_f[e['goal']]:.1f} | "
             f"{PAPER_GENERATIONS.get(e['goal'], '-')} |")
@@ -299,13 +293,13 @@ def _compare_stats(runs: list[dict[str, Any]], method: str, goal: str | None,
     errors = [pose_errors(r["result"]["pose_goal"], r["result"]["true_perception"])
               if r["result"].get("true_perception") else (float("nan"),) * 2 for r in sel]
     return {"n": len(sel), "reached": sum(t is not None for t in trials), "trials": values,
-            "quantiles": _quantiles(values) if values else (float("nan"),) * 3,
+            "quantiles": quantiles(values) if values else (float("nan"),) * 3,
             "median_reached": float(np.median([t for t in trials if t is not None]))
             if any(t is not None for t in trials) else float("nan"),
-            "verified": sum(_true_f(r["result"]) >= threshold for r in sel),
+            "verified": sum(true_f(r["result"]) >= threshold for r in sel),
             "final_pos_mm": float(np.nanmedian([e[0] for e in errors])),
             "final_orient_deg": float(np.nanmedian([e[1] for e in errors])),
-            "final_f_true": float(np.median([_true_f(r["result"]) for r in sel]))}
+            "final_f_true": float(np.median([true_f(r["result"]) for r in sel]))}
 
 
 def _optimizers_md(runs: list[dict[str, Any]], budget: Budget) -> tuple[list[str], dict]:
@@ -336,8 +330,8 @@ def _optimizers_md(runs: list[dict[str, Any]], budget: Budget) -> tuple[list[str
                 mr = "-" if np.isnan(s["median_reached"]) else f"{s['median_reached']:.0f}"
                 lines.append(
                     f"| {goal or '**all**'} | {LABELS[method]} | {s['reached']}/{s['n']} | "
-                    f"{_fmt_trials(med, trial_budget)} | {_fmt_trials(q1, trial_budget)}-"
-                    f"{_fmt_trials(q3, trial_budget)} | {mr} | {s['verified']}/{s['n']} | "
+                    f"{fmt_trials(med, trial_budget)} | {fmt_trials(q1, trial_budget)}-"
+                    f"{fmt_trials(q3, trial_budget)} | {mr} | {s['verified']}/{s['n']} | "
                     f"{s['final_pos_mm']:.2f} | {s['final_orient_deg']:.2f} | "
                     f"{s['final_f_true']:.1f} |")
         lines.append("")
@@ -609,8 +603,8 @@ def _report(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dict, cu
             s = opt[f"{t:g}/all/{m}"]
             q1, med, q3 = s["quantiles"]
             b = 3 * budget.compare_generations
-            parts.append(f"{LABELS[m]} {_fmt_trials(med, b)} ({_fmt_trials(q1, b)}-"
-                         f"{_fmt_trials(q3, b)}), {s['reached']}/{s['n']}")
+            parts.append(f"{LABELS[m]} {fmt_trials(med, b)} ({fmt_trials(q1, b)}-"
+                         f"{fmt_trials(q3, b)}), {s['reached']}/{s['n']}")
         lines.append(f"  - f >= {t:g}: " + "; ".join(parts))
     lines.append(f"  ![optimisers]({opt_png.name})")
     if new:
@@ -629,7 +623,7 @@ def _report(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dict, cu
 def _gens_text(runs: list[dict[str, Any]], threshold: float, budget: Budget) -> str:
     """'f >= t: median generations (reached/n)' for the report."""
     med, reached, n = generations_to(runs, threshold)
-    return (f"f >= {threshold:g}: {_fmt_trials(med, budget.compare_generations)} "
+    return (f"f >= {threshold:g}: {fmt_trials(med, budget.compare_generations)} "
             f"({reached}/{n} reached)")
 
 
@@ -647,7 +641,7 @@ def _differences(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dic
                key=lambda g: opt[f"{PAPER_THRESHOLD:g}/{g}/modified_es"]["quantiles"][1])
     one = [r["result"] for r in raw["runs"] if r["method"] == "one_plus_one"]
     stored = float(np.median([r["history"][-1] for r in one])) if one else float("nan")
-    true_one = float(np.median([_true_f(r) for r in one])) if one else float("nan")
+    true_one = float(np.median([true_f(r) for r in one])) if one else float("nan")
     general = [r for r in raw["generalisation"] if not r["prototype"]]
     lines = [
         "- A simulated hand, not the Utah/MIT hand: geometry, compliance and contact differ, "
@@ -658,7 +652,7 @@ def _differences(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dic
         "generations on average (63 for +x, 48 for -y); every row it reports met f >= "
         f"{PAPER_THRESHOLD:g} on its pose alone, the level Table 2 stops at here. Generations to "
         f"f >= {PAPER_THRESHOLD:g} in the Table 2 runs here: {gens_txt}; over the comparison's "
-        f"seeds the modified ES needed a median {_fmt_trials(level['quantiles'][1], b)} trials "
+        f"seeds the modified ES needed a median {fmt_trials(level['quantiles'][1], b)} trials "
         f"({level['reached']}/{level['n']} reached within {b}); the slowest goal was {slow}. "
         f"The stricter f >= {THRESHOLD:g} is below three of the paper's six rows; the force "
         "term (10 per N^2, hysteresis included) weighs in on ours too.",
@@ -668,9 +662,9 @@ def _differences(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dic
         "- The paper reports one run per goal and no peer optimiser; here every goal has "
         f"{budget.seeds} seeds and two peers. CMA-ES (popsize 3, the same trials per "
         f"generation) reached f >= {THRESHOLD:g} in a median "
-        f"{_fmt_trials(med['cma']['quantiles'][1], b)} trials ({med['cma']['reached']}/"
+        f"{fmt_trials(med['cma']['quantiles'][1], b)} trials ({med['cma']['reached']}/"
         f"{med['cma']['n']}, {med['cma']['verified']} verified noise-free at the end) against "
-        f"the modified ES's {_fmt_trials(med['modified_es']['quantiles'][1], b)} "
+        f"the modified ES's {fmt_trials(med['modified_es']['quantiles'][1], b)} "
         f"({med['modified_es']['reached']}/{med['modified_es']['n']}, "
         f"{med['modified_es']['verified']} verified); CMA-ES stops on its best single sample "
         "(optimistic under noise), which the 'verified' column checks. The plain (1+1)-ES, "

@@ -14,7 +14,6 @@ inserted, dropped, or at the move limit.
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from collections import Counter
@@ -45,7 +44,7 @@ from schemas.es import (
 )
 from services.store.es_lookup import combine_commands
 from workers.executors.base import StepBudgetExceeded, TrialFailed
-from workers.executors.es import EsTrialExecutor
+from workers.executors.es import process_executor
 from workers.insertion import InsertionSession, InsertionStep
 
 PEG = ObjectSpec(shape="hex_prism", size_mm=(40, 40, 40), mass_g=50, name="hex peg 40x40")
@@ -124,11 +123,6 @@ primitive, a quarter of that on a 2.5 mm press."""
 
 
 # --- learning the primitives ---------------------------------------------------------------
-@functools.cache
-def _executor() -> EsTrialExecutor:
-    """One executor per process (it caches the compiled model and the grasp)."""
-    return EsTrialExecutor()
-
 
 def learn_primitive(name: str, generations: int, seed: int = 0) -> dict[str, Any]:
     """Learn primitive `name` of PRIMITIVES on the peg without the hole (modified ES, sec. 2.2)."""
@@ -138,7 +132,7 @@ def learn_primitive(name: str, generations: int, seed: int = 0) -> dict[str, Any
                                 max_generations=generations),
         weights=list(DEFAULT_WEIGHTS), noise=NOISE, table="insertion")
     t0 = time.perf_counter()
-    result = run_local(EsPrimitiveLearner(spec), _executor().run).result()
+    result = run_local(EsPrimitiveLearner(spec), process_executor().run).result()
     return {"name": name, "command": result["command"], "perception": result["perception"],
             "true_perception": result["true_perception"], "f": result["f"],
             "generations": result["generations"], "trials": result["trials"],

@@ -148,7 +148,7 @@ def _adaptive(paper_gain: float, sensor: str = "default") -> dict[str, Any]:
 PAPER_GAINS = (0.0001, 0.0005, 0.001, 0.005)
 
 
-def _conditions() -> tuple[list[Condition], list[Condition], list[Condition]]:
+def conditions() -> tuple[list[Condition], list[Condition], list[Condition]]:
     """Table I (default sensor), Table I's adaptive rows with the ideal sensor, Table II."""
     table1 = [Condition(f"static {k}", "translate", _static(k)) for k in (20, 40, 60)]
     table1 += [Condition(f"adaptive {g}", "translate", _adaptive(g)) for g in PAPER_GAINS]
@@ -219,7 +219,7 @@ def run(out_dir: Path, *, quick: bool = False) -> Path:
     """Run the reproduction into `out_dir` (tables in report.md, fig2_forces.png, raw JSON)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     reps1, reps2 = (1, 1) if quick else (3, 5)
-    table1, table1_ideal, table2 = _conditions()
+    table1, table1_ideal, table2 = conditions()
     if quick:
         table2 = [c for c in table2 if c.name in ("translate: original", "translate: goal to -1",
                                                   "rotate: original")]

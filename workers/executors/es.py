@@ -8,6 +8,7 @@ with the request's seeded noise. A drop is a valid, very bad result, not an erro
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from typing import ClassVar
@@ -171,3 +172,10 @@ class EsTrialExecutor:
     def example_request(self) -> EsTrialRequest:
         """A small valid request: a slight close of both virtual fingers on the default box."""
         return EsTrialRequest(command=[0.0, 0.02, 0.0, 0.0, 0.02, 0.0], seed=1)
+
+
+@functools.cache
+def process_executor() -> EsTrialExecutor:
+    """One ES executor per process for in-process loops (`run_local` in the reproductions and
+    benches): like a worker's, it keeps the compiled models and grasps by scene."""
+    return EsTrialExecutor()
