@@ -14,6 +14,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from services.stack import Stack
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Tests marked slow run first, so that parallel workers do not end on one long test
+    (`pytest -m "not slow"` leaves them out)."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that nothing listens on right now."""
     with socket.socket() as s:

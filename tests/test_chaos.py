@@ -6,10 +6,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from bench.chaos import run
 from tests.conftest import free_port
 
 
+@pytest.mark.slow
 def test_two_minutes_of_chaos_lose_nothing(tmp_path: Path) -> None:
     summary = run(minutes=2.0, workers=2, in_flight=2, seed=1, data_dir=tmp_path / "data",
                   port=free_port(), progress=lambda line: None)

@@ -203,6 +203,7 @@ def test_schemas_command_writes_json_schemas(tmp_path: Path):
     assert "es_primitive" in json.dumps(spec) and (tmp_path / "s" / "Error.json").exists()
 
 
+@pytest.mark.slow
 def test_bench_dispatch_reports_what_one_orchestrator_feeds():
     out = dexlab("bench", "dispatch", "--workers", "1,2", "--trials", "400", "--json",
                  timeout=240)

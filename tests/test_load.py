@@ -24,6 +24,7 @@ from services.stack import Stack
 from tests.test_jobs_bus import small_table
 
 
+@pytest.mark.slow
 def test_lookups_flat_out_while_a_job_runs_see_no_errors(tmp_path, endpoint):
     result = run_load(tmp_path / "data", endpoint, seconds=5.0, clients=2, workers=1)
     print(result.report())

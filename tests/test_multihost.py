@@ -187,6 +187,7 @@ def finish(driver: subprocess.Popen, timeout: float = 300) -> JobStatus:
     return JobStatus.model_validate_json(out.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_a_table_job_spreads_its_trials_across_three_hosts(hosts_factory):
     hosts = hosts_factory(workers=3)
     status = finish(hosts.drive(long_table(8), workers=3))
@@ -202,6 +203,7 @@ def test_a_table_job_spreads_its_trials_across_three_hosts(hosts_factory):
     assert status.result and len(status.result["entries"]) == 4
 
 
+@pytest.mark.slow
 def test_link_to_a_worker_host_cut_and_restored(hosts_factory):
     hosts = hosts_factory(workers=2)
     driver = hosts.drive(long_table(120, lease_s=2.0), workers=2)

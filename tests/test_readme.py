@@ -8,6 +8,8 @@ import io
 import re
 from pathlib import Path
 
+import pytest
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -15,6 +17,7 @@ def python_blocks() -> list[str]:
     return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
 
 
+@pytest.mark.slow
 def test_the_readme_client_example_runs(stack_factory):
     (example,) = [b for b in python_blocks() if "Client(" in b]
     st = stack_factory(workers=2, prefix="dexlab/v1")
