@@ -17,7 +17,7 @@ demo: install  ## learn a small ES table on the embedded stack (router, SQLite, 
 
 TEST_WORKERS ?= 3
 test: install  ## the whole test suite, on TEST_WORKERS processes (each test has its own ports)
-	$(VENV)/bin/pytest -q -n $(TEST_WORKERS)
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 lint: install
 	$(VENV)/bin/ruff check .

@@ -283,6 +283,7 @@ def run(minutes: float, workers: int = 3, seed: int = 0, in_flight: int = 6,
                     next_line += 60
                 time.sleep(1.0)
             faults.stop()
+            st.wait_ready(timeout=60)  # a process restarted by the last fault may still start
             progress(f"faults stopped after {sum(faults.injected.values())}; waiting for "
                      f"{len(mix.jobs)} jobs to finish")
             deadline = time.monotonic() + finish_s

@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from schemas.jobs import JobStatus
+from schemas.null import NullJob
 from tests.test_faults import long_table, until
 from tests.test_jobs_bus import trial_rows
 
@@ -206,7 +207,9 @@ def test_a_table_job_spreads_its_trials_across_three_hosts(hosts_factory):
 @pytest.mark.slow
 def test_link_to_a_worker_host_cut_and_restored(hosts_factory):
     hosts = hosts_factory(workers=2)
-    driver = hosts.drive(long_table(120, lease_s=2.0), workers=2)
+    # null trials that take 20 ms of wall time and no CPU: the lease protocol under test is
+    # the same for every kind, and the job lasts about 12 s on the two worker hosts
+    driver = hosts.drive(NullJob(trials=1200, width=8, sleep_s=0.02, lease_s=2.0), workers=2)
 
     def done_by_w1() -> set[str]:
         rows = trial_rows(hosts.data_dir, job_id)
