@@ -61,11 +61,11 @@ def _non_finite(value: Any, path: str = "result") -> str | None:
     return None
 
 
-def run_trial(executors: dict[str, Executor], lease: Lease, worker_id: str) -> TrialOutcome:
-    """Execute one leased trial and wrap its result or its failure as a `TrialOutcome`."""
+def run_trial(executor: Executor | None, lease: Lease, worker_id: str) -> TrialOutcome:
+    """Execute one leased trial on `executor` (None: not a kind this worker runs) and wrap its
+    result or its failure as a `TrialOutcome`."""
     base = dict(job_id=lease.job_id, trial_id=lease.trial_id, worker_id=worker_id,
                 attempt=lease.attempt)
-    executor = executors.get(lease.request.kind)
     if executor is None:
         return TrialOutcome(**base, error=f"this worker does not run {lease.request.kind!r}")
     started = time.perf_counter()
@@ -95,7 +95,7 @@ class Worker:
         if unknown:
             raise ValueError(f"no executor for trial kinds {unknown}; known: {sorted(EXECUTORS)}")
         self.kinds = sorted(kinds or EXECUTORS)
-        self.executors: dict[str, Executor] = {k: EXECUTORS[k]() for k in self.kinds}
+        self._executors: dict[str, Executor] = {}  # made at a kind's first trial
         self.worker_id = worker_id or (f"{socket.gethostname()}-{os.getpid()}-"
                                        f"{uuid.uuid4().hex[:4]}")
         self.max_credit = max_credit
@@ -107,6 +107,15 @@ class Worker:
         self._partial_gets = 0  # open lease queries that already brought leases
         self._cond = threading.Condition()
         self._token = session.liveliness().declare_token(self.keys.worker(self.worker_id))
+
+    def executor(self, kind: str) -> Executor | None:
+        """This worker's executor of `kind`, made (and its module imported) at its first
+        trial; None for a kind the worker does not run."""
+        if kind not in self.kinds:
+            return None
+        if kind not in self._executors:
+            self._executors[kind] = EXECUTORS[kind]()
+        return self._executors[kind]
 
     @property
     def credit(self) -> int:
@@ -193,7 +202,8 @@ class Worker:
                         self._cond.notify_all()  # below the low-water mark: ask for more
                 if lease is not None:  # run even past its deadline: clocks differ by host
                     started = time.perf_counter()
-                    done.append(run_trial(self.executors, lease, self.worker_id))
+                    done.append(run_trial(self.executor(lease.request.kind), lease,
+                                          self.worker_id))
                     took = time.perf_counter() - started
                     # a falling time is believed at once (the first trial of a scene compiles
                     # its model), a rising one by halves

@@ -1,25 +1,21 @@
-"""Learners by job kind: one line per kind registers it (ARCHITECTURE.md, extension points)."""
+"""Learners by job kind: one line per kind registers it (ARCHITECTURE.md, extension points);
+each module is imported when the orchestrator first runs a job of its kind (schemas.registry)."""
 
 from __future__ import annotations
 
 from orchestrator.learners.base import Ask, Learner, NewPrimitive, PartedLearner
-from orchestrator.learners.dmp import DmpDemonstrateLearner, DmpReproduceLearner
-from orchestrator.learners.dmp_refine import DmpRefineLearner
-from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
-from orchestrator.learners.es_apply import EsApplyLearner
-from orchestrator.learners.novelty import NoveltyExploreLearner, SomCalibrateLearner
-from orchestrator.learners.null import NullLearner
+from schemas.registry import LazyRegistry
 
-LEARNERS: dict[str, type[Learner]] = {
-    "es_primitive": EsPrimitiveLearner,
-    "es_table": EsTableLearner,
-    "es_apply": EsApplyLearner,
-    "dmp_demonstrate": DmpDemonstrateLearner,
-    "dmp_reproduce": DmpReproduceLearner,
-    "dmp_refine": DmpRefineLearner,
-    "som_calibrate": SomCalibrateLearner,
-    "novelty_explore": NoveltyExploreLearner,
-    "null": NullLearner,
-}
+LEARNERS: LazyRegistry[type[Learner]] = LazyRegistry({
+    "es_primitive": "orchestrator.learners.es:EsPrimitiveLearner",
+    "es_table": "orchestrator.learners.es:EsTableLearner",
+    "es_apply": "orchestrator.learners.es_apply:EsApplyLearner",
+    "dmp_demonstrate": "orchestrator.learners.dmp:DmpDemonstrateLearner",
+    "dmp_reproduce": "orchestrator.learners.dmp:DmpReproduceLearner",
+    "dmp_refine": "orchestrator.learners.dmp_refine:DmpRefineLearner",
+    "som_calibrate": "orchestrator.learners.novelty:SomCalibrateLearner",
+    "novelty_explore": "orchestrator.learners.novelty:NoveltyExploreLearner",
+    "null": "orchestrator.learners.null:NullLearner",
+})
 
 __all__ = ["LEARNERS", "Ask", "Learner", "NewPrimitive", "PartedLearner"]

@@ -9,17 +9,18 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from schemas.registry import LazyRegistry
 from schemas.store import LookupAnswer, LookupQuery
-from services.store.dmp_rollout import lookup_dmp_rollout
-from services.store.es_lookup import lookup_es_combine, lookup_es_table
 from services.store.reader import PrimitiveReader
-from services.store.shape_match import lookup_push_primitives, lookup_shape_match
 
 LookupHandler = Callable[[LookupQuery, PrimitiveReader], LookupAnswer]
 
-LOOKUPS: dict[str, LookupHandler] = {"es_table": lookup_es_table,
-                                     "es_combine": lookup_es_combine,
-                                     "dmp_rollout": lookup_dmp_rollout,
-                                     "shape_match": lookup_shape_match,
-                                     "push_primitives": lookup_push_primitives}
-"""Handlers by `query.method`; one line per method registers it."""
+LOOKUPS: LazyRegistry[LookupHandler] = LazyRegistry({
+    "es_table": "services.store.es_lookup:lookup_es_table",
+    "es_combine": "services.store.es_lookup:lookup_es_combine",
+    "dmp_rollout": "services.store.dmp_rollout:lookup_dmp_rollout",
+    "shape_match": "services.store.shape_match:lookup_shape_match",
+    "push_primitives": "services.store.shape_match:lookup_push_primitives",
+})
+"""Handlers by `query.method`; one line per method registers it (its module is imported at the
+method's first lookup)."""

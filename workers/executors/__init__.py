@@ -1,20 +1,18 @@
-"""Executors by trial kind: one line per kind registers it (ARCHITECTURE.md, extension points)."""
+"""Executors by trial kind: one line per kind registers it (ARCHITECTURE.md, extension points);
+each module is imported when a worker first runs its kind (schemas.registry)."""
 
 from __future__ import annotations
 
+from schemas.registry import LazyRegistry
 from workers.executors.base import Executor, StepBudgetExceeded, TrialFailed
-from workers.executors.dmp import DmpDemoExecutor, DmpExecExecutor
-from workers.executors.es import EsTrialExecutor
-from workers.executors.novelty import NoveltyPushExecutor, SomBabbleExecutor
-from workers.executors.null import NullExecutor
 
-EXECUTORS: dict[str, type[Executor]] = {
-    "es_trial": EsTrialExecutor,
-    "dmp_demo": DmpDemoExecutor,
-    "dmp_exec": DmpExecExecutor,
-    "som_babble": SomBabbleExecutor,
-    "novelty_push": NoveltyPushExecutor,
-    "null": NullExecutor,
-}
+EXECUTORS: LazyRegistry[type[Executor]] = LazyRegistry({
+    "es_trial": "workers.executors.es:EsTrialExecutor",
+    "dmp_demo": "workers.executors.dmp:DmpDemoExecutor",
+    "dmp_exec": "workers.executors.dmp:DmpExecExecutor",
+    "som_babble": "workers.executors.novelty:SomBabbleExecutor",
+    "novelty_push": "workers.executors.novelty:NoveltyPushExecutor",
+    "null": "workers.executors.null:NullExecutor",
+})
 
 __all__ = ["EXECUTORS", "Executor", "StepBudgetExceeded", "TrialFailed"]
