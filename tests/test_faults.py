@@ -157,7 +157,7 @@ def test_store_restart_under_writes_and_lookups_loses_nothing_acknowledged(stack
         assert status.state == JobState.DONE, status.error
         assert len(dx.store.list(table="t")) == 4  # the job's primitives waited in its outbox
         assert len(acked) > acked_before_kill  # writes went on after the restart
-        stored = {p.id: p for p in dx.store.list(table="w")}
+        stored = {p.id: p for p in dx.store.list(table="w", limit=100_000)}
         for i in acked:  # nothing acknowledged is lost, and it reads back as written
             want = es_primitive(i, "w")
             got = stored[want.id]

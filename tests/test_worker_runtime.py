@@ -35,19 +35,18 @@ class NanExecutor:
 
 
 def test_a_real_trial_becomes_a_result_with_its_attempt():
-    out = run_trial({"es_trial": EsTrialExecutor()}, lease(EsTrialRequest(seed=3)), "w-1")
+    out = run_trial(EsTrialExecutor(), lease(EsTrialRequest(seed=3)), "w-1")
     assert out.error is None and out.result is not None
     assert (out.job_id, out.trial_id, out.worker_id, out.attempt) == ("j-1", "t-1", "w-1", 2)
     assert out.result.wall_s > 0 and len(out.result.perception) == 10
 
 
 def test_step_budget_exceptions_and_nan_become_failed_trials():
-    budget = run_trial({"es_trial": EsTrialExecutor()},
-                       lease(EsTrialRequest(step_budget=3)), "w-1")
+    budget = run_trial(EsTrialExecutor(), lease(EsTrialRequest(step_budget=3)), "w-1")
     assert budget.result is None and "StepBudgetExceeded" in budget.error
-    raised = run_trial({"es_trial": RaisingExecutor()}, lease(EsTrialRequest()), "w-1")
+    raised = run_trial(RaisingExecutor(), lease(EsTrialRequest()), "w-1")
     assert raised.result is None and "ZeroDivisionError: boom" in raised.error
-    nan = run_trial({"es_trial": NanExecutor()}, lease(EsTrialRequest()), "w-1")
+    nan = run_trial(NanExecutor(), lease(EsTrialRequest()), "w-1")
     assert nan.result is None and "non-finite" in nan.error and "perception.0" in nan.error
-    missing = run_trial({}, lease(EsTrialRequest()), "w-1")
+    missing = run_trial(None, lease(EsTrialRequest()), "w-1")
     assert missing.result is None and "does not run 'es_trial'" in missing.error
