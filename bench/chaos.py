@@ -40,7 +40,7 @@ import zenoh
 
 from client import Client, DexlabError
 from schemas.codec import decode
-from schemas.dmp import DmpDemonstrateJob, DmpReproduceJob, OperatorMotion
+from schemas.dmp import DmpDemonstrateJob, DmpRefineJob, DmpReproduceJob, OperatorMotion
 from schemas.es import EsApplyJob, EsGoal, EsPrimitiveJob, EsTableJob, ObjectSpec, OptimizerSpec
 from schemas.jobs import JobEvent, JobSpec, JobStatus
 from schemas.novelty import NoveltyExploreJob, PushWorld, SomCalibrateJob
@@ -140,13 +140,18 @@ class Mix:
         if "dmp" in self.needs:
             specs.append(lambda: DmpReproduceJob(dmp_id=self.needs["dmp"], repetitions=1,
                                                  seed=seed))
+            specs.append(lambda: DmpRefineJob(dmp_id=self.needs["dmp"], repetitions=1,
+                                              popsize=3, budget=3, seed=seed, table="chaos"))
         if "es" in self.needs:
             specs.append(lambda: EsApplyJob(table="chaos", goal=EsGoal(pose=(8, 0, 0, 0, 0, 0)),
                                             seed=seed))
         return specs
 
     def submit_one(self) -> None:
-        spec = self.rng.choice(self._specs())()
+        """Submit a job of a kind not submitted yet if there is one, else of a random kind."""
+        made = [make() for make in self._specs()]
+        fresh = [spec for spec in made if spec.kind not in self.jobs.values()]
+        spec = self.rng.choice(fresh or made)
         try:
             self.jobs[self.dx.submit(spec).id] = spec.kind
         except DexlabError:

@@ -1,5 +1,6 @@
 """The chaos soak, short: two minutes of random kills, freezes and restarts of every process
-(workers, orchestrator, store, recorder, router) under jobs of every kind lose nothing
+(workers, orchestrator, store, recorder, router) under jobs of every registered kind lose
+nothing
 (bench/chaos.py; its 30-minute figures are in BENCHMARKS.md)."""
 
 from __future__ import annotations
@@ -9,7 +10,10 @@ from pathlib import Path
 import pytest
 
 from bench.chaos import run
+from orchestrator.learners import LEARNERS
 from tests.conftest import free_port
+
+JOB_KINDS = sorted(LEARNERS)
 
 
 @pytest.mark.slow
@@ -19,5 +23,5 @@ def test_two_minutes_of_chaos_lose_nothing(tmp_path: Path) -> None:
     assert summary["problems"] == [], summary
     assert summary["faults"] >= 20 and summary["fault_errors"] == []
     assert set(summary["states"]) == {"done"}
-    assert len(summary["kinds"]) == 8  # every job kind ran
+    assert sorted(summary["kinds"]) == sorted(JOB_KINDS)  # every job kind ran
     assert summary["primitives_announced"] > 0 and summary["mcap_files"] > 0
