@@ -1,7 +1,6 @@
 """The chaos soak, short: two minutes of random kills, freezes and restarts of every process
 (workers, orchestrator, store, recorder, router) under jobs of every registered kind lose
-nothing
-(bench/chaos.py; its 30-minute figures are in BENCHMARKS.md)."""
+nothing (bench/chaos.py; its 30-minute figures are in BENCHMARKS.md)."""
 
 from __future__ import annotations
 
