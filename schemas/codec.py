@@ -48,11 +48,18 @@ def _adapter(target: type[T]) -> TypeAdapter[T]:
 _BIG_EXPONENT = re.compile(rb"[eE]\+?\d{3}")
 """An exponent of 3+ digits: the only finite-looking token that can parse to infinity."""
 
+_NON_FINITE_TOKEN = re.compile(rb"(?:^|[:\[,])\s*(?:-?Infinity|NaN|-?[\d.]+[eE]\+?\d{3})")
+"""NaN, Infinity or a huge number as a JSON value: after a colon, bracket or comma (or at the
+start). The same letters inside a string, as in a recording's base64 arrays, do not match."""
+
 
 def _suspect(payload: bytes) -> bool:
-    """Whether the payload may hold a non-finite number (NaN, Infinity, 1e999); substring
-    tests first, as they are several times faster than one regex alternation."""
-    return b"NaN" in payload or b"Infinity" in payload or bool(_BIG_EXPONENT.search(payload))
+    """Whether the payload may hold a non-finite number (NaN, Infinity, 1e999): substring
+    tests first, several times faster than a regex, then the token pattern on what they let
+    through (one recorded trial in six holds "NaN" somewhere in its base64)."""
+    if b"NaN" in payload or b"Infinity" in payload or _BIG_EXPONENT.search(payload):
+        return _NON_FINITE_TOKEN.search(payload) is not None
+    return False
 
 
 def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,

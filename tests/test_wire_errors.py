@@ -7,6 +7,8 @@ import json
 import pytest
 
 from client import Client, DexlabError
+from schemas.base import Finite, Wire
+from schemas.codec import WireError, _suspect, decode
 from schemas.errors import ErrorCode
 from schemas.es import EsPrimitiveJob
 
@@ -91,3 +93,28 @@ def test_unknown_job_and_primitive_are_not_found(dx):
         dx.store.get("nope")
     assert err.value.code == ErrorCode.NOT_FOUND
     assert err.value.error.field == "id"
+
+
+class _Sample(Wire):
+    """A string beside numbers, as a recorded trial's base64 arrays sit beside its floats."""
+
+    blob: str
+    x: list[Finite]
+
+
+@pytest.mark.parametrize("payload, field", [
+    (b'{"blob": "a", "x": [1.0, NaN]}', "x.1"),
+    (b'{"blob": "a", "x":[-Infinity]}', "x.0"),
+    (b'{"blob": "a", "x": [2.0, 3.0,\n 1e999]}', "x.2"),
+])
+def test_a_non_finite_value_is_refused_with_its_field(payload, field):
+    with pytest.raises(WireError) as err:
+        decode(_Sample, payload)
+    assert err.value.error.field == field
+
+
+def test_nan_and_infinity_inside_a_string_are_text():
+    payload = b'{"blob": "QUJNaNe123+Infinity/e999", "x": [1.0, 2e10, -3.5e-300]}'
+    assert not _suspect(payload)  # the fast path: straight to pydantic's JSON parser
+    assert decode(_Sample, payload) == _Sample(blob="QUJNaNe123+Infinity/e999",
+                                               x=[1.0, 2e10, -3.5e-300])
