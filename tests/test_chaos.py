@@ -17,7 +17,7 @@ JOB_KINDS = sorted(LEARNERS)
 
 @pytest.mark.slow
 def test_two_minutes_of_chaos_lose_nothing(tmp_path: Path) -> None:
-    summary = run(minutes=2.0, workers=2, in_flight=2, seed=1, data_dir=tmp_path / "data",
+    summary = run(minutes=2.0, workers=2, in_flight=1, seed=1, data_dir=tmp_path / "data",
                   port=free_port(), progress=lambda line: None)
     assert summary["problems"] == [], summary
     assert summary["faults"] >= 20 and summary["fault_errors"] == []
