@@ -61,7 +61,8 @@ def test_a_refused_transaction_rolls_the_job_back_and_is_retried(bus_and_worker,
 
         monkeypatch.setattr(orch.db, "conclude_trials", flaky)
         with Client(connect=st.endpoint, prefix=st.prefix) as dx:
-            job = dx.submit(NullJob(trials=300, width=32))
+            # 5 ms trials: the job outlasts the refusals, so the read below finds it running
+            job = dx.submit(NullJob(trials=300, width=32, sleep_s=0.005))
             until(lambda: refusals["left"] == 0, 30, "four commits refused")
             assert job.status().state == "running"  # reads answered right after a refusal
             status = job.wait(timeout=60)
@@ -92,7 +93,7 @@ def test_a_full_disk_pauses_the_job_which_resumes_once_there_is_room(bus_and_wor
         try:
             ballast = small / "ballast"
             with Client(connect=st.endpoint, prefix=st.prefix) as dx:
-                job = dx.submit(NullJob(trials=4000, width=64))
+                job = dx.submit(NullJob(trials=4000, width=64, sleep_s=0.001))  # outlasts the fill
                 until(lambda: job.status().trials_done > 200, 30, "trials counted")
                 with open(ballast, "wb", buffering=0) as f:  # fill it to the last byte
                     try:
