@@ -70,6 +70,7 @@ def services(tmp_path: Path, endpoint: str):
         cfg = OrchestratorConfig(data_dir=st.data_dir, keys=st.keys,
                                  driver=DriverConfig(**{"worker_grace_s": 0.2, **driver}))
         made.append(Orchestrator(session, cfg).start())
+        st.wait_ready(timeout=30)  # its queryables have reached the router
         return made[-1]
 
     yield st, orchestrator

@@ -30,7 +30,9 @@ from tests.test_faults import until
 def _orchestrator(session, st: Stack, data_dir: Path) -> Orchestrator:
     cfg = OrchestratorConfig(data_dir=data_dir, keys=st.keys,
                              driver=DriverConfig(worker_grace_s=0.2, retry_s=0.2))
-    return Orchestrator(session, cfg).start()
+    orch = Orchestrator(session, cfg).start()
+    st.wait_ready(timeout=30)  # its queryables have reached the router
+    return orch
 
 
 @pytest.fixture
