@@ -16,9 +16,10 @@ import binascii
 import contextlib
 import json
 import logging
+import os
 import re
 import secrets
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -229,8 +230,20 @@ def create_app(board: Board, feed: Feed, records: Path | None = None,
         if records is None or not board.record_file(name) or not (records / name).is_file():
             return _error(Error(code=ErrorCode.NOT_FOUND, field="name",
                                 message=f"no recording {name[:80]!r}"))
-        return FileResponse(records / name, media_type="application/octet-stream",
-                            filename=name)
+        f = (records / name).open("rb")
+        size = os.fstat(f.fileno()).st_size
+
+        def snapshot() -> Iterator[bytes]:
+            """The file's first `size` bytes: a recording still being written grows while it
+            is sent, and the response must end where its Content-Length says."""
+            with f:
+                left = size
+                while left > 0 and (chunk := f.read(min(left, 1 << 20))):
+                    left -= len(chunk)
+                    yield chunk
+
+        return StreamingResponse(snapshot(), media_type="application/octet-stream", headers={
+            "Content-Length": str(size), "Content-Disposition": f'attachment; filename="{name}"'})
 
     @contextlib.asynccontextmanager
     async def lifespan(app: Starlette) -> AsyncIterator[None]:
