@@ -17,7 +17,6 @@ import time
 import numpy as np
 
 from orchestrator.novelty.sequencer import wrap
-from orchestrator.novelty.shapes import hu_invariants, match_shape
 from orchestrator.novelty.som import som_map, train_som
 from schemas.novelty import (
     SHAPES,
@@ -26,6 +25,7 @@ from schemas.novelty import (
     PushWorld,
     SomBabbleRequest,
 )
+from schemas.shapes import hu_invariants, match_shape
 from workers.executors.novelty import NoveltyPushExecutor, Scene, SomBabbleExecutor
 from workers.scenes.push_world import PARK_POSE, face_plane_y_mm
 from workers.vision.contours import find_led, find_polygon

@@ -30,13 +30,13 @@ import cv2
 import numpy as np
 
 from orchestrator.novelty.rules import resting_pose
-from orchestrator.novelty.shapes import (
+from schemas.novelty import SHAPES, ObjectPose, PushWorld, ShapeSpec, regular_polygon
+from schemas.shapes import (
     MEASURES,
     THRESHOLDS,
     Measure,
     match_shape,
 )
-from schemas.novelty import SHAPES, ObjectPose, PushWorld, ShapeSpec, regular_polygon
 from workers.executors.novelty import Scene
 from workers.scenes.push_world import PARK_POSE, centred_polygon, face_plane_y_mm
 from workers.vision.contours import EPSILON_FRACTION, find_polygon, object_mask, refine_corners

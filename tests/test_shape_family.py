@@ -9,7 +9,6 @@ import pytest
 
 from bench.bench_shapes import FAMILY, WORLD, confusion, render_family
 from client import Client, DexlabError
-from orchestrator.novelty.shapes import MEASURES, hu_invariants, match_shape
 from schemas.novelty import (
     KnownShape,
     NoveltyPushRequest,
@@ -17,6 +16,7 @@ from schemas.novelty import (
     ShapeData,
     ShapeMatchQuery,
 )
+from schemas.shapes import MEASURES, hu_invariants, match_shape
 from schemas.store import Primitive, Provenance
 from workers.executors.novelty import NoveltyPushExecutor
 

@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from orchestrator.novelty.shapes import (
+from schemas.novelty import SHAPES, ObjectPose, PushWorld
+from schemas.shapes import (
     MEASURES,
     hu_distance,
     hu_invariants,
@@ -17,7 +18,6 @@ from orchestrator.novelty.shapes import (
     outline_signature,
     shape_distance,
 )
-from schemas.novelty import SHAPES, ObjectPose, PushWorld
 from workers.executors.novelty import Scene
 from workers.scenes.push_world import PARK_POSE, face_plane_y_mm, tip_plane_y_mm
 from workers.vision.contours import find_led, find_polygon, rotation_between

@@ -17,7 +17,6 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from orchestrator.novelty.shapes import hu_invariants, match_shape
 from schemas.novelty import (
     NoveltyPushRequest,
     NoveltyPushResult,
@@ -31,6 +30,7 @@ from schemas.novelty import (
     SomBabbleResult,
 )
 from schemas.recording import RecordRequest, TrialRecording
+from schemas.shapes import hu_invariants, match_shape
 from workers.control.som_reach import SomReach
 from workers.executors.base import StepBudgetExceeded, TrialFailed
 from workers.model_cache import ModelCache, model_key
