@@ -45,20 +45,46 @@ def _adapter(target: type[T]) -> TypeAdapter[T]:
     return TypeAdapter(target)
 
 
-_BIG_EXPONENT = re.compile(rb"[eE]\+?\d{3}")
-"""An exponent of 3+ digits: the only finite-looking token that can parse to infinity."""
+_SPELLINGS = tuple(re.compile(p) for p in (rb"NaN", rb"Infinity", rb"e\+?\d{3}", rb"E\+?\d{3}"))
+"""How a non-finite number is spelled: NaN, Infinity, or an exponent of 3+ digits (the only
+finite-looking number that can parse to infinity). Each pattern starts with a literal, which
+`re` finds at memchr speed; one pattern of alternatives tests every byte and took 20 times
+as long (0.3 ms over a 14 kB batch, 80% of decoding it)."""
 
-_NON_FINITE_TOKEN = re.compile(rb"(?:^|[:\[,])\s*(?:-?Infinity|NaN|-?[\d.]+[eE]\+?\d{3})")
-"""NaN, Infinity or a huge number as a JSON value: after a colon, bracket or comma (or at the
-start). The same letters inside a string, as in a recording's base64 arrays, do not match."""
+_DIGITS, _SPACE, _OPENERS = b"0123456789.", b" \t\r\n", b":[,"
+
+
+def _token_start(payload: bytes, i: int) -> int:
+    """Where the token whose spelling is at byte `i` begins (back over an exponent's mantissa
+    and a minus sign); -1 for an exponent with no mantissa (text, not a number)."""
+    if payload[i] in b"eE":
+        j = i
+        while j > 0 and payload[j - 1] in _DIGITS:
+            j -= 1
+        if j == i:
+            return -1
+        i = j
+    elif payload[i] == ord("N"):  # JSON has no -NaN
+        return i
+    return i - 1 if i > 0 and payload[i - 1] == ord("-") else i
+
+
+def _starts_value(payload: bytes, i: int) -> bool:
+    """Whether byte `i` begins a JSON value: only whitespace between it and the colon, bracket
+    or comma before it (or the payload's start). Base64 and other text hold none of those."""
+    while i > 0 and payload[i - 1] in _SPACE:
+        i -= 1
+    return i == 0 or payload[i - 1] in _OPENERS
 
 
 def _suspect(payload: bytes) -> bool:
-    """Whether the payload may hold a non-finite number (NaN, Infinity, 1e999): substring
-    tests first, several times faster than a regex, then the token pattern on what they let
-    through (one recorded trial in six holds "NaN" somewhere in its base64)."""
-    if b"NaN" in payload or b"Infinity" in payload or _BIG_EXPONENT.search(payload):
-        return _NON_FINITE_TOKEN.search(payload) is not None
+    """Whether the payload may hold a non-finite number as a value (NaN, Infinity, 1e999), not
+    merely those letters inside a string, as a recording's base64 arrays do in most batches."""
+    for pattern in _SPELLINGS:
+        for m in pattern.finditer(payload):
+            start = _token_start(payload, m.start())
+            if start >= 0 and _starts_value(payload, start):
+                return True
     return False
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import random
+import re
 
 import pytest
 
@@ -118,3 +120,16 @@ def test_nan_and_infinity_inside_a_string_are_text():
     assert not _suspect(payload)  # the fast path: straight to pydantic's JSON parser
     assert decode(_Sample, payload) == _Sample(blob="QUJNaNe123+Infinity/e999",
                                                x=[1.0, 2e10, -3.5e-300])
+
+
+_NON_FINITE_VALUE = re.compile(rb"(?:^|[:\[,])\s*(?:-?Infinity|NaN|-?[\d.]+[eE]\+?\d{3})")
+"""The rule `_suspect` implements, as one (slow) pattern: NaN, Infinity or a number with a
+3-digit exponent where a JSON value starts."""
+
+
+def test_the_suspect_scan_agrees_with_the_rule_on_random_text():
+    rng = random.Random(0)
+    alphabet = b'0123456789.eE+-NaInfity :[,{}"\n ab'
+    for _ in range(50_000):
+        payload = bytes(rng.choice(alphabet) for _ in range(rng.randint(1, 14)))
+        assert _suspect(payload) == (_NON_FINITE_VALUE.search(payload) is not None), payload
