@@ -1,14 +1,18 @@
 """Platform benchmarks (issue 2, item 11): the bus's cost per trial, 1 vs 2 workers, store lookups.
 
-    .venv/bin/python bench/bench_platform.py [--generations 100] [--lookups 2000]
+    .venv/bin/python bench/bench_platform.py [--generations 100] [--repeats 5] [--lookups 2000]
 
-Prints medians and ratios measured in this one run (the machines are shared and noisy).
+Prints medians and ratios measured in this one run (the machines are shared and noisy, and
+their speed drifts by 1.5x within minutes here): each comparison runs its two sides in
+alternating pairs on one warm stack, and the ratio quoted is the median of the pairs' ratios.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -31,13 +35,14 @@ from schemas.es import (
 )
 from schemas.store import Primitive, Provenance, PutReply
 from services.stack import Stack
-from workers.executors.es import EsTrialExecutor
+from workers.executors.es import process_executor
 
 
 def in_process_trial_s(generations: int) -> float:
-    """Wall time per trial of the same es_primitive job in a local loop (no bus, one process)."""
-    ex = EsTrialExecutor()
-    ex.run(EsTrialRequest())  # compile and grasp once, as a warm worker has
+    """Wall time per trial of the same es_primitive job in a local loop (no bus, one process),
+    on the process's executor (compiled and grasped once, as a warm worker's is)."""
+    ex = process_executor()
+    ex.run(EsTrialRequest())
     learner = EsPrimitiveLearner.create(_primitive_job(generations), {})
     t0 = time.perf_counter()
     run_local(learner, ex.run)
@@ -50,23 +55,54 @@ def _primitive_job(generations: int) -> EsPrimitiveJob:
                           optimizer=OptimizerSpec(max_generations=generations, threshold=-1e-9))
 
 
-def bus_trial_s(workers: int, generations: int, port: int, table: bool = False
-                ) -> tuple[float, int]:
-    """Wall time per trial through the bus with `workers` workers: an es_primitive job (3
-    trials a generation), or with `table` a 2 x 2 es_table job (12 independent trials)."""
+def _table_job(generations: int) -> EsTableJob:
+    """2 objects x 2 goals of `generations` generations: 12 trials a round, 4 independent."""
+    prim = _primitive_job(generations)
+    return EsTableJob(objects=[ObjectSpec(), ObjectSpec(size_mm=(60, 50, 40))],
+                      goals=[prim.goal, EsGoal(pose=(0, 25, 0, 0, 0, 0))],
+                      optimizer=prim.optimizer)
+
+
+def _wall_per_trial(dx: Client, spec: EsPrimitiveJob | EsTableJob) -> tuple[float, int]:
+    t0 = time.perf_counter()
+    status = dx.submit(spec).wait(timeout=600)
+    return (time.perf_counter() - t0) / status.trials_done, status.trials_done
+
+
+def bus_cost(generations: int, repeats: int, port: int) -> list[tuple[float, float]]:
+    """(local, bus) wall time per trial of the es_primitive job, `repeats` pairs run
+    alternately on one warm stack with one worker (the stack idles during the local runs)."""
+    pairs = []
     with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
-                                                   workers=workers) as st, \
+                                                   workers=1) as st, \
             Client(connect=st.endpoint) as dx:
-        warm = dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2)))
-        warm.wait(timeout=120)
-        prim = _primitive_job(generations)
-        spec = (EsTableJob(objects=[ObjectSpec(), ObjectSpec(size_mm=(60, 50, 40))],
-                           goals=[prim.goal, EsGoal(pose=(0, 25, 0, 0, 0, 0))],
-                           optimizer=prim.optimizer) if table else prim)
-        t0 = time.perf_counter()
-        status = dx.submit(spec).wait(timeout=600)
-        wall = time.perf_counter() - t0
-        return wall / status.trials_done, status.trials_done
+        dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2))).wait(timeout=120)
+        for _ in range(repeats):
+            local = in_process_trial_s(generations)
+            pairs.append((local, _wall_per_trial(dx, _primitive_job(generations))[0]))
+    return pairs
+
+
+def scaling(generations: int, repeats: int, port: int) -> list[tuple[float, float]]:
+    """(1 worker, 2 workers) wall time per trial of the 2 x 2 es_table job, `repeats` pairs
+    run alternately on one stack: a second worker is started for each 2-worker run and
+    stopped after it."""
+    pairs = []
+    with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
+                                                   workers=1) as st, \
+            Client(connect=st.endpoint) as dx:
+        dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2))).wait(timeout=120)
+        for _ in range(repeats):
+            one = _wall_per_trial(dx, _table_job(generations))[0]
+            st.start_worker("worker-2")
+            st.wait_ready(workers=2)
+            dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2))).wait(
+                timeout=120)  # both workers have compiled the scene
+            two = _wall_per_trial(dx, _table_job(generations))[0]
+            st.kill("worker-2", signal.SIGTERM)
+            del st.procs["worker-2"]
+            pairs.append((one, two))
+    return pairs
 
 
 def lookup_latency(n: int, port: int) -> tuple[float, float, float]:
@@ -100,20 +136,28 @@ def lookup_latency(n: int, port: int) -> tuple[float, float, float]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--generations", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=5,
+                    help="alternating pairs per comparison; medians and ratios over them")
     ap.add_argument("--lookups", type=int, default=2000)
     ap.add_argument("--port", type=int, default=7490)
     args = ap.parse_args()
-    local = in_process_trial_s(args.generations)
-    one, n1 = bus_trial_s(1, args.generations, args.port)
-    t1, m1 = bus_trial_s(1, args.generations // 2, args.port + 1, table=True)
-    t2, m2 = bus_trial_s(2, args.generations // 2, args.port + 2, table=True)
+    cost = bus_cost(args.generations, args.repeats, args.port)
+    scale = scaling(args.generations // 2, args.repeats, args.port + 1)
     p50, p99, rate = lookup_latency(args.lookups, args.port + 3)
-    print(f"es_primitive in a local loop:           {local * 1e3:7.2f} ms/trial")
-    print(f"es_primitive through the bus, 1 worker: {one * 1e3:7.2f} ms/trial ({n1} trials)")
-    print(f"bus cost per trial (bus / in-process):  {one / local:6.2f}x")
-    print(f"es_table, 1 worker:                     {t1 * 1e3:7.2f} ms/trial ({m1} trials)")
-    print(f"es_table, 2 workers:                    {t2 * 1e3:7.2f} ms/trial ({m2} trials)")
-    print(f"throughput 2 workers / 1 worker:        {t1 / t2:6.2f}x")
+    local, bus = statistics.median([a for a, _ in cost]), statistics.median([b for _, b in cost])
+    one, two = statistics.median([a for a, _ in scale]), statistics.median([b for _, b in scale])
+    print(f"es_primitive in a local loop:           {local * 1e3:7.2f} ms/trial (median)")
+    print(f"es_primitive through the bus, 1 worker: {bus * 1e3:7.2f} ms/trial (median)")
+    print("bus / local, each pair:                 "
+          + " ".join(f"{b / a:.2f}" for a, b in cost))
+    ratio = statistics.median([b / a for a, b in cost])
+    print(f"bus cost per trial (median of pairs):   {ratio:6.2f}x")
+    print(f"es_table, 1 worker:                     {one * 1e3:7.2f} ms/trial (median)")
+    print(f"es_table, 2 workers:                    {two * 1e3:7.2f} ms/trial (median)")
+    print("1 worker / 2 workers, each pair:        "
+          + " ".join(f"{a / b:.2f}" for a, b in scale))
+    speedup = statistics.median([a / b for a, b in scale])
+    print(f"throughput 2 workers / 1 worker:        {speedup:6.2f}x (median of pairs)")
     print(f"store ES lookup: p50 {p50:.2f} ms, p99 {p99:.2f} ms, {rate:.0f} lookups/s (1 client)")
 
 

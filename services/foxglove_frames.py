@@ -293,23 +293,29 @@ def _x_to(d: np.ndarray) -> np.ndarray:
 
 def tip_forces(rec: TrialRecording, start_ns: int) -> list[Message]:
     """Fingertip forces as arrows (2 cm per newton, from the contact point along the force
-    the tip applies) and as plot values, at every sample."""
+    the tip applies) and as plot values, at every sample (the geometry of all samples in one
+    numpy pass: per sample it cost more than the messages)."""
     out = []
     color = _color((1.0, 0.3, 0.1, 1.0))
-    for t, contacts in zip(rec.t, rec.contact_array(), strict=True):
+    contacts = rec.contact_array()
+    n_samples, n_tips = contacts.shape[:2]
+    flat = contacts.reshape(-1, 6)
+    size = np.linalg.norm(flat[:, 3:], axis=1)
+    quats = _x_to(flat[:, 3:] / np.maximum(size, 1e-12)[:, None]).reshape(n_samples, n_tips, 4)
+    lengths = (size / NEWTONS_PER_M).reshape(n_samples, n_tips)
+    sizes = size.round(5).reshape(n_samples, n_tips).tolist()
+    points = contacts[:, :, :3].tolist()
+    for t, point, quat, length, forces in zip(rec.t, points, quats.tolist(), lengths.tolist(),
+                                              sizes, strict=True):
         t_ns = start_ns + round(t * 1e9)
         ts = _ns(t_ns)
-        size = np.linalg.norm(contacts[:, 3:], axis=1)
-        quats = _x_to(contacts[:, 3:] / np.maximum(size, 1e-12)[:, None]).tolist()
-        lengths = (size / NEWTONS_PER_M).tolist()
         entities = [fm.SceneEntity(timestamp=ts, frame_id=WORLD, id=f"force/{name}", arrows=[
-            fm.ArrowPrimitive(pose=_pose(c[:3].tolist(), q), shaft_length=0.75 * length,
-                              shaft_diameter=0.002, head_length=0.25 * length,
-                              head_diameter=0.005, color=color)] if length > 1e-7 else [])
-            for name, c, q, length in zip(rec.tips, contacts, quats, lengths, strict=True)]
+            fm.ArrowPrimitive(pose=_pose(c, q), shaft_length=0.75 * n, shaft_diameter=0.002,
+                              head_length=0.25 * n, head_diameter=0.005, color=color)]
+            if n > 1e-7 else [])
+            for name, c, q, n in zip(rec.tips, point, quat, length, strict=True)]
         out.append(Message(FORCES.topic, t_ns, fm.SceneUpdate(entities=entities).encode()))
-        out.append(_json_message(TIP_FORCES, t_ns, {"tips": rec.tips,
-                                                    "forces_n": size.round(5).tolist()}))
+        out.append(_json_message(TIP_FORCES, t_ns, {"tips": rec.tips, "forces_n": forces}))
     return out
 
 
