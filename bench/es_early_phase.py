@@ -67,6 +67,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "every_window w5 c_d 1.5 sigma0 0.07 lambda0 0.15": {
         "step_schedule": "every_window", "sigma0": 0.07, "lambda0": 0.15, "c_d": 1.5,
         "window": 5},
+    "alpha 0.8": {"alpha": 0.8},
+    "alpha 0.3": {"alpha": 0.3},
+    "alpha 0.8 lambda0 0.3": {"alpha": 0.8, "lambda0": 0.3},
     "default": {},
 }
 """Named OptimizerSpec settings to compare; "before" is the pre-issue-14 default, "default"

@@ -7,7 +7,7 @@ import time
 from schemas.es import EsTrialRequest, EsTrialResult
 from schemas.trials import Lease
 from workers.executors.es import EsTrialExecutor
-from workers.runtime import run_trial
+from workers.runtime import FLUSH_S, run_trial, should_put
 
 
 def lease(request: EsTrialRequest) -> Lease:
@@ -50,3 +50,17 @@ def test_step_budget_exceptions_and_nan_become_failed_trials():
     assert nan.result is None and "non-finite" in nan.error and "perception.0" in nan.error
     missing = run_trial(None, lease(EsTrialRequest()), "w-1")
     assert missing.result is None and "does not run 'es_trial'" in missing.error
+
+
+def test_a_generation_of_fast_trials_goes_back_in_one_batch_and_a_slow_result_at_once():
+    fast = 0.2 * FLUSH_S
+    # three 0.2 x FLUSH_S trials queued: the first two outcomes wait, the third goes with them
+    assert not should_put(1, 0.0, fast, queue_empty=False)
+    assert not should_put(2, fast, fast, queue_empty=False)
+    assert should_put(3, 2 * fast, fast, queue_empty=True)
+    # a trial as long as FLUSH_S never keeps the one before it waiting
+    assert should_put(1, 0.0, FLUSH_S, queue_empty=False)
+    # the oldest may not wait past FLUSH_S, and a full batch goes at once
+    assert should_put(4, 0.9 * FLUSH_S, fast, queue_empty=False)
+    assert should_put(8, 0.0, fast, queue_empty=False, max_held=8)
+    assert not should_put(0, 1.0, fast, queue_empty=True)

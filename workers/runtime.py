@@ -5,7 +5,8 @@ Stateless: every outcome is a function of its lease's request. Whatever a trial 
 returns NaN, exceeds its step budget) becomes a failed outcome with the reason, and the worker
 goes on to the next lease. A feeder thread keeps a small local queue of leases topped up (its
 credit: about `BATCH_S` of work at the measured trial time), so the lease round trip overlaps
-the trials; outcomes go back one batch per job when the queue runs dry or `FLUSH_S` has passed.
+the trials; outcomes go back one batch per job when the queue runs dry, or before the next trial
+would keep the oldest of them waiting past `FLUSH_S`.
 """
 
 from __future__ import annotations
@@ -37,8 +38,10 @@ LONG_POLL_S = 2.0
 BATCH_S = 0.05
 """Work to hold in the local queue: credit = BATCH_S / the mean trial time (at least 1)."""
 
-FLUSH_S = 0.005
-"""Put finished outcomes at least this often while more leases are queued."""
+FLUSH_S = 0.02
+"""The longest a finished outcome waits for later ones to join its batch: it is put at once when
+the next trial would keep it past this. A generation of 5 ms trials goes back in one batch (one
+commit, one progress event), and a result of a slow trial is never held behind another."""
 
 MAX_CREDIT = 64
 """The most trials one worker holds at once (queued and running)."""
@@ -59,6 +62,15 @@ def _non_finite(value: Any, path: str = "result") -> str | None:
         if found:
             return found
     return None
+
+
+def should_put(held: int, waited_s: float, trial_s: float | None, queue_empty: bool,
+               max_held: int = MAX_CREDIT) -> bool:
+    """Whether to put the `held` finished outcomes now: the queue ran dry, they fill a batch,
+    or one more trial (about `trial_s`) would keep the oldest, done `waited_s` ago, waiting
+    past FLUSH_S."""
+    return held > 0 and (queue_empty or held >= max_held
+                         or waited_s + (trial_s or 0.0) >= FLUSH_S)
 
 
 def run_trial(executor: Executor | None, lease: Lease, worker_id: str) -> TrialOutcome:
@@ -214,8 +226,8 @@ class Worker:
                     self._running = 0
                     empty = not self._queue
                     self._cond.notify_all()  # a feeder may ask now
-                if done and (empty or time.monotonic() - first_done >= FLUSH_S
-                             or len(done) >= self.max_credit):
+                if should_put(len(done), time.monotonic() - first_done, self._trial_s, empty,
+                              self.max_credit):
                     self._put(done)
                     done, first_done = [], 0.0
         finally:
