@@ -98,6 +98,11 @@ class Limits:
     """Wait before the second question; it doubles for each further one."""
     flush_s: float = 1.0
     """Every open file's chunk in progress is written out this often (the crash-loss window)."""
+    linger_s: float = 0.01
+    """The writer starts on what arrived this long after the first sample of a burst. A job's
+    messages come at its generation's end, just when the orchestrator and the worker pass the
+    next leases through the router; work started then slowed that round trip by a fifth on 2
+    cores (BENCHMARKS.md), work started 10 ms later overlaps the next trials instead."""
     views: int = 1024
     """Jobs whose time base and scenes are kept (the latest written); a job forgotten and seen
     again starts its clock anew."""
@@ -450,6 +455,9 @@ class Recorder:
         while True:
             stopping = self._stopping.is_set()
             samples = self._inbox.take(max(0.0, next_tick - time.monotonic()))
+            if samples and not stopping and self.limits.linger_s > 0:
+                self._stopping.wait(self.limits.linger_s)
+                samples += self._inbox.take(0.0)
             while self._verdicts:
                 self._settle(*self._verdicts.popleft())
             for sample in samples:
