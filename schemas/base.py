@@ -2,20 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from typing import Annotated
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AllowInfNan, BaseModel, ConfigDict, Field
 
-
-def _finite(v: float) -> float:
-    if not math.isfinite(v):
-        raise ValueError("must be a finite number (got NaN or infinity)")
-    return v
-
-
-Finite = Annotated[float, AfterValidator(_finite)]
-"""A float that rejects NaN and infinities at the wire."""
+Finite = Annotated[float, AllowInfNan(False)]
+"""A float that rejects NaN and infinities at the wire, checked inside pydantic-core (a Python
+validator per float was a quarter of decoding a batch of leases)."""
 
 
 class Wire(BaseModel):
