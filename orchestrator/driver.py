@@ -262,8 +262,6 @@ class JobDriver:
             with self.db.transaction() as c:
                 if first is not None:
                     first(c)
-                if granted:
-                    self.db.record_leases(c, [(a, w, j, t) for j, t, a, w in granted])
                 rows: list[tuple[str, str | None, str | None, str, str]] = []
                 for job_id, items in by_job.items():
                     job = self.active.get(job_id)
@@ -273,6 +271,8 @@ class JobDriver:
                              for t, r, e, w in items]
                     if self._tell(c, job, items):
                         self._pump(c, job)
+                if granted:  # after the pumps: their new trials are leased before this write
+                    self.db.record_leases(c, [(a, w, j, t) for j, t, a, w in granted])
                 self.db.conclude_trials(c, rows)
         except sqlite3.Error as exc:
             self._roll_back(list(by_job), mark, granted, exc)
