@@ -144,7 +144,8 @@ def cmd_service(args: argparse.Namespace) -> None:
     elif name == "recorder":
         from services.recorder import main as rec_main
 
-        rec_main(_endpoints(args), args.data, args.prefix, args.config, args.max_open)
+        rec_main(_endpoints(args), args.data, args.prefix, args.config, args.max_open,
+                 args.linger_ms / 1000.0)
     elif name == "worker":
         from workers.runtime import main as worker_main
 
@@ -505,6 +506,8 @@ def parser() -> argparse.ArgumentParser:
         if name == "recorder":
             p.add_argument("--max-open", type=int, default=256, help="MCAP files open at once; "
                            "the least recently written is finished first")
+            p.add_argument("--linger-ms", type=float, default=10.0, help="start writing a "
+                           "burst of messages this long after its first (0: at once)")
     p = sub.add_parser("dashboard", help="serve the live web dashboard of a deployment")
     _connect_args(p, data=True)
     p.add_argument("--listen", default="127.0.0.1:8080", metavar="HOST:PORT",

@@ -767,10 +767,11 @@ def wait_recorded(job_ids: Iterable[str], records: Path, timeout_s: float = 10.0
 
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None,
-         max_open: int = 256) -> None:
+         max_open: int = 256, linger_s: float = Limits.linger_s) -> None:
     """Run the recorder until SIGINT/SIGTERM."""
     session = open_service_session(connect, config_file)
-    rec = Recorder(session, data_dir, Keys(prefix), max_open=max_open).start()
+    rec = Recorder(session, data_dir, Keys(prefix), max_open=max_open,
+                   limits=Limits(linger_s=linger_s)).start()
     try:
         wait_for_signal()
     finally:

@@ -45,6 +45,8 @@ class Stack:
     log_dir: Path | None = None
     dashboard: str | None = None
     """Where the dashboard serves its page (`HOST:PORT`); None runs no dashboard."""
+    recorder_args: list[str] = field(default_factory=list)
+    """Further `dexlab recorder` options (e.g. `--linger-ms 0`)."""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     router: zenoh.Session | None = None
 
@@ -91,7 +93,8 @@ class Stack:
         return self._spawn("store", "store", *self._common(), "--data", str(self.data_dir))
 
     def start_recorder(self) -> subprocess.Popen:
-        return self._spawn("recorder", "recorder", *self._common(), "--data", str(self.data_dir))
+        return self._spawn("recorder", "recorder", *self._common(), "--data", str(self.data_dir),
+                           *self.recorder_args)
 
     def start_dashboard(self) -> subprocess.Popen:
         assert self.dashboard is not None
