@@ -1,0 +1,108 @@
+"""The recorder's CPU per real ES trial, free of the bus: capture one job's messages, replay them.
+
+    .venv/bin/python bench/bench_recorder_replay.py [--generations 200] [--repeats 5] [--profile]
+
+Runs one `es_primitive` job on a stack (one worker, default recording) while this process
+subscribes to the three keys the recorder reads, then feeds the captured samples, in their
+order, to an in-process `Recorder` (the job marked as confirmed, its status given) `--repeats`
+times, each into a fresh data directory. Prints the process CPU per trial of each replay and
+their median; `--profile` prints the cumulative profile of one more replay. The same capture
+replays the same way, so a change to the recorder or the Foxglove conversion can be compared
+on one machine in one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from client import Client
+from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
+from schemas.jobs import JobStatus
+from schemas.keys import Keys
+from services.recorder import Recorder
+from services.stack import Stack
+
+Sample = tuple[str, str, bytes, int]
+
+
+def capture(generations: int, port: int) -> tuple[str, JobStatus, int, list[Sample]]:
+    """(job id, final status, trials, samples as the recorder's callbacks queue them)."""
+    samples: list[Sample] = []
+    with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
+                                                   workers=1) as st, \
+            Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        k = st.keys
+
+        def keep(channel: str) -> Any:
+            return lambda s: samples.append((channel, str(s.key_expr), s.payload.to_bytes(),
+                                             time.time_ns()))
+
+        subs = [dx.session.declare_subscriber(key, keep(channel)) for channel, key in (
+            ("request", k.all_trial_requests), ("result", k.all_trial_results),
+            ("event", k.all_job_events))]
+        time.sleep(0.5)
+        job = dx.submit(EsPrimitiveJob(goal=EsGoal(pose=(25, 0, 0, 0, 0, 0)),
+                                       optimizer=OptimizerSpec(max_generations=generations,
+                                                               threshold=-1e-9)))
+        status = job.wait(timeout=600)
+        time.sleep(0.5)
+        for s in subs:
+            s.undeclare()
+        return job.id, job.status(), status.trials_done, samples
+
+
+def replay(session: zenoh.Session, job_id: str, status: JobStatus, samples: list[Sample],
+           profile: cProfile.Profile | None = None) -> float:
+    """Process CPU seconds one in-process recorder spends writing `samples`."""
+    with tempfile.TemporaryDirectory() as d:
+        rec = Recorder(session, Path(d), Keys())
+        rec._known.add(job_id)  # as if the orchestrator had confirmed the job
+        rec._view(job_id).status = status
+        t0 = time.process_time()
+        if profile is not None:
+            profile.enable()
+        for sample in samples:
+            rec._ingest(*sample)
+        if profile is not None:
+            profile.disable()
+        cpu = time.process_time() - t0
+        for open_job in list(rec._segments):
+            rec._close(open_job)
+        return cpu
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--generations", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--port", type=int, default=7880)
+    args = ap.parse_args()
+    job_id, status, trials, samples = capture(args.generations, args.port)
+    counts = {c: sum(s[0] == c for s in samples) for c in ("request", "result", "event")}
+    print(f"captured {len(samples)} samples of {trials} trials: {counts}")
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    with zenoh.open(conf) as session:  # the replayed recorder's verifier is never asked
+        per_trial = [replay(session, job_id, status, samples) / trials * 1e3
+                     for _ in range(args.repeats)]
+        print("recorder CPU per trial, each replay: "
+              + " ".join(f"{v:.3f}" for v in per_trial) + " ms")
+        print(f"median {statistics.median(per_trial):.3f} ms per trial")
+        if args.profile:
+            prof = cProfile.Profile()
+            replay(session, job_id, status, samples, prof)
+            pstats.Stats(prof).sort_stats("cumulative").print_stats(30)
+
+
+if __name__ == "__main__":
+    main()
