@@ -6,8 +6,10 @@ how much an isotropic mutation (section 2.2) must shrink to suit the steepest di
 it crawls along the flattest. The script then learns one goal with the modified ES for
 `--seeds` seeds twice: on the plain command, and on u with x = M u, M = H^-1/2 scaled to keep
 the flattest direction (a start-point preconditioner, not part of the paper's method), and
-prints the generations each run needed to reach f >= -25.
-Usage: .venv/bin/python bench/es_conditioning.py [--goal 25,0,0,0,0,0] [--seeds 5]
+prints the generations each run needed to reach the threshold (issue 14: with `--threshold -65`,
+the paper-level one, and `--goal +y` etc., a Table 2 goal by its name).
+Usage: .venv/bin/python bench/es_conditioning.py [--goal 25,0,0,0,0,0 | +y] [--seeds 5]
+[--threshold -25] [--generations 300]
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import argparse
 
 import numpy as np
 
-from dexlab.reproduce.fuentes import NOISE, PROTOTYPES, THRESHOLD, WEIGHTS, trials_to
+from dexlab.reproduce.fuentes import GOALS, NOISE, PROTOTYPES, THRESHOLD, WEIGHTS, trials_to
 from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.local import run_local
 from schemas.es import EsGoal, EsPrimitiveJob, EsScene, EsTrialRequest, NoiseSpec, OptimizerSpec
@@ -36,11 +38,11 @@ def jacobian(ex: EsTrialExecutor, scene: EsScene, h: float = 0.02) -> np.ndarray
 
 
 def generations(ex: EsTrialExecutor, goal: EsGoal, seed: int, m: np.ndarray | None,
-                budget: int) -> int | None:
-    """Generations to f >= THRESHOLD of one modified-ES run, on x = m u when m is given."""
+                budget: int, threshold: float = THRESHOLD) -> int | None:
+    """Generations to f >= `threshold` of one modified-ES run, on x = m u when m is given."""
     spec = EsPrimitiveJob(seed=seed, goal=goal, weights=WEIGHTS, noise=NOISE,
                           scene=EsScene(object=PROTOTYPES[0]),
-                          optimizer=OptimizerSpec(threshold=THRESHOLD, max_generations=budget))
+                          optimizer=OptimizerSpec(threshold=threshold, max_generations=budget))
 
     def run(req: EsTrialRequest):
         if m is not None:
@@ -48,13 +50,15 @@ def generations(ex: EsTrialExecutor, goal: EsGoal, seed: int, m: np.ndarray | No
         return ex.run(req)
 
     trials = trials_to("modified_es", run_local(EsPrimitiveLearner(spec), run).result()["history"],
-                       THRESHOLD)
+                       threshold)
     return None if trials is None else trials // 3
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--goal", default="25,0,0,0,0,0", help="x,y,z,az,el,roll (mm, deg)")
+    ap.add_argument("--goal", default="25,0,0,0,0,0",
+                    help="x,y,z,az,el,roll (mm, deg), or a Table 2 goal's name (+x ... -z)")
+    ap.add_argument("--threshold", type=float, default=THRESHOLD)
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--generations", type=int, default=300)
     args = ap.parse_args()
@@ -68,12 +72,14 @@ def main() -> None:
     ev, vec = np.linalg.eigh(hess)
     print(f"Hessian of f: eigenvalues {ev}, condition number {ev[-1] / ev[0]:.0f}")
     m = vec @ np.diag(np.sqrt(ev[0] / ev)) @ vec.T
-    goal = EsGoal(pose=tuple(float(v) for v in args.goal.split(",")))
+    named = {g.name: g for g in GOALS}
+    goal = named.get(args.goal) or EsGoal(pose=tuple(float(v) for v in args.goal.split(",")))
     for label, mat in (("plain command", None), ("preconditioned", m)):
-        gens = [generations(ex, goal, s, mat, args.generations) for s in range(args.seeds)]
+        gens = [generations(ex, goal, s, mat, args.generations, args.threshold)
+                for s in range(args.seeds)]
         reached = sorted(g for g in gens if g is not None)
         median = np.median([g if g is not None else np.inf for g in gens])
-        print(f"{label}: generations to f >= {THRESHOLD:g} per seed {gens}; median "
+        print(f"{label}: generations to f >= {args.threshold:g} per seed {gens}; median "
               f"{median:.0f}, {len(reached)}/{len(gens)} reached", flush=True)
 
 

@@ -70,10 +70,12 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "alpha 0.8": {"alpha": 0.8},
     "alpha 0.3": {"alpha": 0.3},
     "alpha 0.8 lambda0 0.3": {"alpha": 0.8, "lambda0": 0.3},
+    "precondition": {"precondition": True},
     "default": {},
 }
 """Named OptimizerSpec settings to compare; "before" is the pre-issue-14 default, "default"
-today's OptimizerSpec()."""
+today's OptimizerSpec(). A preconditioned run's 12 probe trials count as 4 generations (f at
+generation g is then its optimiser's generation g)."""
 
 AT_GENERATIONS = (10, 25, 50)
 LEVELS = (PAPER_THRESHOLD, THRESHOLD, LOOSE_THRESHOLD)
@@ -97,9 +99,11 @@ def _row(variant: str, runs: list[dict[str, Any]], generations: int) -> dict[str
     hist = [r["result"]["history"] for r in runs]
     f_at = {g: float(np.median([h[min(g, len(h)) - 1] for h in hist])) for g in AT_GENERATIONS}
     gens: dict[float, list[float]] = {}
+    extra = [r["result"].get("condition_trials", 0) / 3 for r in runs]  # probes, in gens
     for level in LEVELS:
         t = [trials_to("modified_es", h, level) for h in hist]
-        gens[level] = [float("inf") if v is None else v / 3 for v in t]
+        gens[level] = [float("inf") if v is None else v / 3 + x
+                       for v, x in zip(t, extra, strict=True)]
     per_goal = {g.name: quantiles([v for v, r in zip(gens[PAPER_THRESHOLD], runs, strict=True)
                                     if r["goal"] == g.name])[1]
                 for g in GOALS if any(r["goal"] == g.name for r in runs)}

@@ -210,6 +210,11 @@ class OptimizerSpec(Wire):
     max_generations: int = Field(200, ge=1, le=10_000, description="Stop after this many "
                                  "generations if the threshold is not reached.")
     x0: list[Finite] | None = Field(None, description="Starting command; None is zeros.")
+    precondition: bool = Field(
+        False, description="Beyond the paper (issue 14): first run 2 x 6 probe trials at x0, "
+        "estimate the perception's Jacobian and search x = x0 + M u with M = H^(-1/2) of f's "
+        "Hessian, so the steep and flat command directions have one scale "
+        "(orchestrator/learners/es_condition.py). Cold starts only; the probes count as trials.")
 
 
 WARM_SIGMA_SCALE = 0.15

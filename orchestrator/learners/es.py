@@ -18,6 +18,7 @@ import numpy as np
 
 from orchestrator.learners import es_warm
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
+from orchestrator.learners.es_condition import basis, probe_commands
 from orchestrator.optim import create as create_optimizer
 from orchestrator.optim import restore as restore_optimizer
 from orchestrator.optim.base import Optimizer, rng_from_state, rng_state
@@ -110,6 +111,14 @@ class _Entry:
         self.probe_f: float | None = None
         self.probe_attempts = 0
         self.candidates: list[list[float]] = []
+        """The commands of the trials in flight."""
+        self.points: list[list[float]] = []
+        """The optimiser's own points behind `candidates` (u where a basis maps u to x)."""
+        self.origin: list[float] | None = None
+        """x0 of a preconditioned entry (es_condition): x = origin + basis u."""
+        self.basis: list[list[float]] | None = None
+        self.probes: list[list[float] | None] = []
+        """The perceptions of es_condition's probe trials, by probe (None: failed, dropped)."""
         self.slots: dict[str, int] = {}
         self.losses: list[float | None] = []
         self.goal_vector: list[float] | None = None
@@ -124,6 +133,16 @@ class _Entry:
         self._logged = 0  # history values already handed to a checkpoint's log
 
     # asking ------------------------------------------------------------------------------
+    def condition(self, x0: list[float]) -> None:
+        """Measure a command basis at x0 before the optimiser (in u, from 0) starts."""
+        self.origin, self.phase = [float(v) for v in x0], "condition"
+
+    def command(self, point: np.ndarray) -> np.ndarray:
+        """The command of an optimiser point: itself, or origin + basis u."""
+        if self.origin is None or self.basis is None:
+            return np.asarray(point, dtype=float)
+        return np.asarray(self.origin) + np.asarray(self.basis) @ np.asarray(point, dtype=float)
+
     def ask(self, noise: NoiseSpec, record: RecordSpec) -> list[Ask]:
         """This entry's next trials: a generation's candidates, or the final measurement; the
         first candidate (the modified ES's re-executed parent) and the final measurement record
@@ -132,20 +151,28 @@ class _Entry:
             return []
         if self.phase == "probe":
             assert self.probe_x0 is not None
-            xs = [np.asarray(self.probe_x0, dtype=float)]
+            points = [np.asarray(self.probe_x0, dtype=float)]
             self.probe_attempts += 1
             names = [f"{self.key}-probe{self.probe_attempts}"]
+        elif self.phase == "condition":
+            assert self.origin is not None
+            points = [np.asarray(x) for x in probe_commands(self.origin)]
+            self.probes = [None] * len(points)
+            names = [f"{self.key}-cond{k}" for k in range(len(points))]
         elif self.phase == "search":
             assert self.opt is not None
-            xs = self.opt.ask()
-            names = [f"{self.key}-gen{self.opt.generation}-{k}" for k in range(len(xs))]
+            points = self.opt.ask()
+            names = [f"{self.key}-gen{self.opt.generation}-{k}" for k in range(len(points))]
         else:
             assert self.opt is not None
-            xs = [self.opt.recommend()]
+            points = [self.opt.recommend()]
             self.verify_attempts += 1
             names = [f"{self.key}-final{self.verify_attempts}"]
+        mapped = self.phase in ("search", "verify")
+        xs = [self.command(u) if mapped else u for u in points]
         if not all(np.isfinite(x).all() for x in xs):
             raise FloatingPointError("the optimiser asked for a non-finite command")
+        self.points = [np.asarray(u, dtype=float).tolist() for u in points]
         self.candidates = [np.asarray(x, dtype=float).tolist() for x in xs]
         self.losses = [None] * len(xs)
         self.slots = {name: k for k, name in enumerate(names)}
@@ -171,15 +198,28 @@ class _Entry:
         if self.phase == "verify":
             self._finish_verify(result, f)
             return
+        if self.phase == "condition":
+            self.probes[slot] = (None if result is None or result.dropped
+                                 else list(result.perception))
+            if not self.slots:
+                self._measure_basis(weights)
+            return
         assert self.opt is not None
         self.losses[slot] = float("inf") if f is None else -f
         if not self.slots:
-            xs = [np.asarray(x) for x in self.candidates]
+            xs = [np.asarray(u) for u in self.points]
             self.opt.tell(xs, [float("inf") if v is None else v for v in self.losses])
             best = self.opt.best_loss
             self.history.append(-best if np.isfinite(best) else -DROP_PENALTY)
             if self.opt.stop():
                 self.phase = "verify"
+
+    def _measure_basis(self, weights: np.ndarray) -> None:
+        """Start the search on the basis the probes measured (none if one of them failed or
+        dropped the object: the plain command then, x = origin + u)."""
+        ok = all(p is not None for p in self.probes)
+        m = basis(self.probes, weights) if ok else np.eye(len(self.origin or []))
+        self.basis, self.phase = m.tolist(), "search"
 
     def _quality(self, result: EsTrialResult, weights: np.ndarray) -> float:
         """f of one result (force goals default to the grasp's forces); drops penalised."""
@@ -220,7 +260,7 @@ class _Entry:
             return  # ask() measures again with a fresh seed
         best = self.opt.best_loss
         self.final = {
-            "command": self.opt.recommend().tolist(),
+            "command": self.command(self.opt.recommend()).tolist(),
             "f": f if f is not None else (-best if np.isfinite(best) else -DROP_PENALTY),
             "perception": [] if result is None else list(result.perception),
             "true_perception": [] if result is None else list(result.true_perception),
@@ -259,6 +299,7 @@ class _Entry:
             "generations": self.generation,
             "trials": self.trials, "reached": self.reached, "hand_config": self.hand_config,
             "warm_start": self.warm, "failure": self.failure,
+            "condition_trials": 0 if self.origin is None else len(self.probes),
             **({} if self.final is None else {k: v for k, v in self.final.items()}),
         }
         if with_history:
@@ -283,7 +324,8 @@ class _Entry:
             "phase": self.phase, "opt_seed": self.opt_seed, "deps": self.deps, "warm": self.warm,
             "probe_x0": self.probe_x0, "probe_f": self.probe_f,
             "probe_attempts": self.probe_attempts,
-            "candidates": self.candidates, "slots": self.slots,
+            "candidates": self.candidates, "points": self.points, "slots": self.slots,
+            "origin": self.origin, "basis": self.basis, "probes": self.probes,
             "losses": [None if v is None else (v if np.isfinite(v) else "inf")
                        for v in self.losses],
             "goal_vector": self.goal_vector, "hand_config": self.hand_config,
@@ -306,6 +348,10 @@ class _Entry:
         entry.probe_f = state.get("probe_f")
         entry.probe_attempts = state.get("probe_attempts", 0)
         entry.candidates = state["candidates"]
+        entry.points = state.get("points", entry.candidates)
+        entry.origin = state.get("origin")
+        entry.basis = state.get("basis")
+        entry.probes = list(state.get("probes", []))
         entry.slots = dict(state["slots"])
         entry.losses = [None if v is None else float(v) for v in state["losses"]]
         entry.goal_vector = state["goal_vector"]
@@ -348,12 +394,15 @@ class _EsLearner:
             self.entries = []
             for (key, scene, goal), seq in zip(cells, seeds, strict=True):
                 opt_seq, trial_seq = seq.spawn(2)
+                pre = warm is None and spec.optimizer.precondition
                 opt = None if warm is not None else create_optimizer(
-                    spec.optimizer, self._cold_x0(), np.random.default_rng(opt_seq),
-                    target=-threshold)
-                self.entries.append(_Entry(key, scene, goal, opt,
-                                           np.random.default_rng(trial_seq), threshold,
-                                           [int(opt_seq.entropy), *opt_seq.spawn_key]))
+                    spec.optimizer, [0.0] * self.dim if pre else self._cold_x0(),
+                    np.random.default_rng(opt_seq), target=-threshold)
+                entry = _Entry(key, scene, goal, opt, np.random.default_rng(trial_seq),
+                               threshold, [int(opt_seq.entropy), *opt_seq.spawn_key])
+                if pre:
+                    entry.condition(self._cold_x0())
+                self.entries.append(entry)
         else:
             if len(state["parts"]) != len(cells):
                 raise ValueError("checkpoint does not match the job's objects x goals")
