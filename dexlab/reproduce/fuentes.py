@@ -95,10 +95,14 @@ optimiser gets near, and a level to compare on should a hand not reach the paper
 
 THRESHOLDS = (PAPER_THRESHOLD, THRESHOLD, LOOSE_THRESHOLD)
 
-METHODS = ("modified_es", "one_plus_one", "cma")
-LABELS = {"modified_es": "modified ES", "one_plus_one": "(1+1)-ES", "cma": "CMA-ES"}
-TRIALS_PER_GENERATION = {"modified_es": 3, "one_plus_one": 1, "cma": 3}
+METHODS = ("modified_es", "modified_es_basis", "one_plus_one", "cma")
+LABELS = {"modified_es": "modified ES", "modified_es_basis": "modified ES on a measured basis",
+          "one_plus_one": "(1+1)-ES", "cma": "CMA-ES"}
+TRIALS_PER_GENERATION = {"modified_es": 3, "modified_es_basis": 3, "one_plus_one": 1, "cma": 3}
 """Parent, mutant and extrapolant; one mutant (plus x0 in the first generation); popsize 3."""
+PROBE_TRIALS = {"modified_es_basis": 12}
+"""Trials before the first generation: the measured basis's probes (OptimizerSpec.precondition,
+beyond the paper: orchestrator/learners/es_condition.py)."""
 
 PROTOTYPES = [ObjectSpec(shape="box", size_mm=(60, 40, 40), mass_g=75, name="box 60x40x40"),
               ObjectSpec(shape="box", size_mm=(60, 50, 40), mass_g=90, name="box 60x50x40")]
@@ -149,8 +153,10 @@ def _learn_table(index: int, obj: ObjectSpec, goals: list[EsGoal], generations: 
 
 def _learn_primitive(method: str, goal: EsGoal, seed: int, generations: int) -> dict[str, Any]:
     """One full-budget run of `method` on `goal` (threshold 0: never met, so never stops early)."""
+    basis = method == "modified_es_basis"
     spec = EsPrimitiveJob(name=f"fuentes {method} {goal.name}", seed=seed, goal=goal,
-                          optimizer=OptimizerSpec(method=method, threshold=0.0,
+                          optimizer=OptimizerSpec(method="modified_es" if basis else method,
+                                                  precondition=basis, threshold=0.0,
                                                   max_generations=generations),
                           weights=WEIGHTS, noise=NOISE, table=TABLE_NAME)
     t0 = time.perf_counter()
@@ -165,7 +171,8 @@ def trials_to(method: str, history: list[float], threshold: float) -> int | None
     if hits.size == 0:
         return None
     generations = int(hits[0]) + 1
-    return TRIALS_PER_GENERATION[method] * generations + (method == "one_plus_one")
+    return (TRIALS_PER_GENERATION[method] * generations + (method == "one_plus_one")
+            + PROBE_TRIALS.get(method, 0))
 
 
 def true_f(result: dict[str, Any]) -> float:
@@ -660,8 +667,8 @@ def _differences(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dic
         "seeded per trial, in place of a Flock of Birds tracker and Interlink FSRs; the "
         "noise-free pose ('true') is available here, which the paper could not measure.",
         "- The paper reports one run per goal and no peer optimiser; here every goal has "
-        f"{budget.seeds} seeds and two peers. CMA-ES (popsize 3, the same trials per "
-        f"generation) reached f >= {THRESHOLD:g} in a median "
+        f"{budget.seeds} seeds, two peers and the modified ES on a measured basis. CMA-ES "
+        f"(popsize 3, the same trials per generation) reached f >= {THRESHOLD:g} in a median "
         f"{fmt_trials(med['cma']['quantiles'][1], b)} trials ({med['cma']['reached']}/"
         f"{med['cma']['n']}, {med['cma']['verified']} verified noise-free at the end) against "
         f"the modified ES's {fmt_trials(med['modified_es']['quantiles'][1], b)} "
