@@ -15,6 +15,7 @@ import signal
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -133,6 +134,18 @@ def lookup_latency(n: int, port: int) -> tuple[float, float, float]:
     return times[len(times) // 2] * 1e3, times[int(len(times) * 0.99)] * 1e3, n / total
 
 
+def _compare(pairs: list[tuple[float, float]], labels: tuple[str, str, str, str],
+             ratio: Callable[[float, float], float]) -> None:
+    """Print one comparison: each side's median time per trial, each pair's ratio, and the
+    median of those ratios (the figure to quote)."""
+    first, second = (statistics.median(side) for side in zip(*pairs, strict=True))
+    ratios = [ratio(a, b) for a, b in pairs]
+    print(f"{labels[0]:40s}{first * 1e3:7.2f} ms/trial (median)")
+    print(f"{labels[1]:40s}{second * 1e3:7.2f} ms/trial (median)")
+    print(f"{labels[2]:40s}" + " ".join(f"{r:.2f}" for r in ratios))
+    print(f"{labels[3]:40s}{statistics.median(ratios):6.2f}x (median of pairs)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--generations", type=int, default=100)
@@ -144,20 +157,12 @@ def main() -> None:
     cost = bus_cost(args.generations, args.repeats, args.port)
     scale = scaling(args.generations // 2, args.repeats, args.port + 1)
     p50, p99, rate = lookup_latency(args.lookups, args.port + 3)
-    local, bus = statistics.median([a for a, _ in cost]), statistics.median([b for _, b in cost])
-    one, two = statistics.median([a for a, _ in scale]), statistics.median([b for _, b in scale])
-    print(f"es_primitive in a local loop:           {local * 1e3:7.2f} ms/trial (median)")
-    print(f"es_primitive through the bus, 1 worker: {bus * 1e3:7.2f} ms/trial (median)")
-    print("bus / local, each pair:                 "
-          + " ".join(f"{b / a:.2f}" for a, b in cost))
-    ratio = statistics.median([b / a for a, b in cost])
-    print(f"bus cost per trial (median of pairs):   {ratio:6.2f}x")
-    print(f"es_table, 1 worker:                     {one * 1e3:7.2f} ms/trial (median)")
-    print(f"es_table, 2 workers:                    {two * 1e3:7.2f} ms/trial (median)")
-    print("1 worker / 2 workers, each pair:        "
-          + " ".join(f"{a / b:.2f}" for a, b in scale))
-    speedup = statistics.median([a / b for a, b in scale])
-    print(f"throughput 2 workers / 1 worker:        {speedup:6.2f}x (median of pairs)")
+    _compare(cost, ("es_primitive in a local loop:", "es_primitive through the bus, 1 worker:",
+                    "bus / local, each pair:", "bus cost per trial (bus / in-process):"),
+             lambda local, bus: bus / local)
+    _compare(scale, ("es_table, 1 worker:", "es_table, 2 workers:",
+                     "1 worker / 2 workers, each pair:", "throughput 2 workers / 1 worker:"),
+             lambda one, two: one / two)
     print(f"store ES lookup: p50 {p50:.2f} ms, p99 {p99:.2f} ms, {rate:.0f} lookups/s (1 client)")
 
 
