@@ -15,7 +15,8 @@ import signal
 import statistics
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -70,14 +71,21 @@ def _wall_per_trial(dx: Client, spec: EsPrimitiveJob | EsTableJob) -> tuple[floa
     return (time.perf_counter() - t0) / status.trials_done, status.trials_done
 
 
-def bus_cost(generations: int, repeats: int, port: int) -> list[tuple[float, float]]:
-    """(local, bus) wall time per trial of the es_primitive job, `repeats` pairs run
-    alternately on one warm stack with one worker (the stack idles during the local runs)."""
-    pairs = []
+@contextmanager
+def _warm_stack(port: int) -> Iterator[tuple[Stack, Client]]:
+    """A stack with one worker and a client, after a 2-generation job compiled the scene."""
     with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
                                                    workers=1) as st, \
             Client(connect=st.endpoint) as dx:
         dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2))).wait(timeout=120)
+        yield st, dx
+
+
+def bus_cost(generations: int, repeats: int, port: int) -> list[tuple[float, float]]:
+    """(local, bus) wall time per trial of the es_primitive job, `repeats` pairs run
+    alternately on one warm stack with one worker (the stack idles during the local runs)."""
+    pairs = []
+    with _warm_stack(port) as (_, dx):
         for _ in range(repeats):
             local = in_process_trial_s(generations)
             pairs.append((local, _wall_per_trial(dx, _primitive_job(generations))[0]))
@@ -89,10 +97,7 @@ def scaling(generations: int, repeats: int, port: int) -> list[tuple[float, floa
     run alternately on one stack: a second worker is started for each 2-worker run and
     stopped after it."""
     pairs = []
-    with tempfile.TemporaryDirectory() as d, Stack(Path(d), f"tcp/127.0.0.1:{port}",
-                                                   workers=1) as st, \
-            Client(connect=st.endpoint) as dx:
-        dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2))).wait(timeout=120)
+    with _warm_stack(port) as (st, dx):
         for _ in range(repeats):
             one = _wall_per_trial(dx, _table_job(generations))[0]
             st.start_worker("worker-2")
