@@ -73,6 +73,7 @@ class LoadResult:
     rss_before: dict[str, float] = field(default_factory=dict)
     rss_after: dict[str, float] = field(default_factory=dict)
     job_trials: int = 0
+    """Trials the job counted while the lookups ran (it had started before they began)."""
     job_state: str = ""
 
     @property
@@ -130,11 +131,14 @@ def run_load(data_dir: Path, endpoint: str, seconds: float, clients: int = 1,
             optimizer=OptimizerSpec(max_generations=10_000, threshold=-1e-9), table="bg"))
         for _ in range(20):
             dx.store.lookup(LOOKUP)  # warm the store's reader connection
+        deadline = time.monotonic() + 120  # the worker has compiled the scenes and runs trials
+        while (started := job.status().trials_done) == 0 and time.monotonic() < deadline:
+            time.sleep(0.2)
         result.rss_before = {n: rss_mib(st.procs[n].pid) for n in MEASURED}
         drive_lookups(st, seconds, clients, result)
         result.rss_after = {n: rss_mib(st.procs[n].pid) for n in MEASURED}
         status = job.status()
-        result.job_trials, result.job_state = status.trials_done, str(status.state)
+        result.job_trials, result.job_state = status.trials_done - started, str(status.state)
         job.cancel()
     return result
 
