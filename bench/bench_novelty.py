@@ -25,7 +25,7 @@ from schemas.novelty import (
     PushWorld,
     SomBabbleRequest,
 )
-from schemas.shapes import hu_invariants, match_shape
+from shapes.identity import hu_invariants, match_shape
 from workers.executors.novelty import NoveltyPushExecutor, Scene, SomBabbleExecutor
 from workers.scenes.push_world import PARK_POSE, face_plane_y_mm
 from workers.vision.contours import find_led, find_polygon

@@ -31,7 +31,7 @@ import numpy as np
 
 from orchestrator.novelty.rules import resting_pose
 from schemas.novelty import SHAPES, ObjectPose, PushWorld, ShapeSpec, regular_polygon
-from schemas.shapes import (
+from shapes.identity import (
     MEASURES,
     THRESHOLDS,
     Measure,

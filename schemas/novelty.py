@@ -20,7 +20,7 @@ Point = tuple[Finite, Finite]
 
 ShapeMeasure = Literal["i1", "i2", "i3", "paper"]
 """Eq. 1's form: OpenCV's CONTOURS_MATCH_I1..I3, or `paper`, the printed sum of relative
-differences (schemas/shapes.py)."""
+differences (shapes/identity.py)."""
 DEFAULT_SHAPE_MEASURE: ShapeMeasure = "i3"
 """The measure that kept every same-shape pair and rejected the most other shapes by itself on
 the camera-rendered family (bench/bench_shapes.py, BENCHMARKS.md)."""

@@ -16,8 +16,8 @@ from schemas.novelty import (
     ShapeData,
     ShapeMatchQuery,
 )
-from schemas.shapes import MEASURES, hu_invariants, match_shape
 from schemas.store import Primitive, Provenance
+from shapes.identity import MEASURES, hu_invariants, match_shape
 from workers.executors.novelty import NoveltyPushExecutor
 
 POSES = 6

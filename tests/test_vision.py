@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from schemas.novelty import SHAPES, ObjectPose, PushWorld
-from schemas.shapes import (
+from shapes.identity import (
     MEASURES,
     hu_distance,
     hu_invariants,

@@ -1,7 +1,7 @@
 """The store's lookups of the novelty method (paper 002): which known shape is this contour,
 and which push primitives were learned for a shape.
 
-Shape identity is decided by `schemas.shapes`, the same code as the workers' shape
+Shape identity is decided by `shapes.identity`, the same code as the workers' shape
 memory: eq. 1 in the query's measure, the vertex count and the outline signature.
 """
 
@@ -19,9 +19,9 @@ from schemas.novelty import (
     ShapeMatchAnswer,
     ShapeMatchQuery,
 )
-from schemas.shapes import match_hu, match_shape
 from services.store.errors import LookupFailed
 from services.store.reader import PrimitiveReader
+from shapes.identity import match_hu, match_shape
 
 
 def lookup_shape_match(query: ShapeMatchQuery, reader: PrimitiveReader) -> ShapeMatchAnswer:

@@ -30,7 +30,7 @@ from schemas.novelty import (
     SomBabbleResult,
 )
 from schemas.recording import RecordRequest, TrialRecording
-from schemas.shapes import hu_invariants, match_shape
+from shapes.identity import hu_invariants, match_shape
 from workers.control.som_reach import SomReach
 from workers.executors.base import StepBudgetExceeded, TrialFailed
 from workers.model_cache import ModelCache, model_key

@@ -1,6 +1,5 @@
 """Section 2.2's shape memory, the one home of shape identity: the worker's novelty executor and
-the store's `shape_match` lookup both decide here whether an outline is a known shape (it sits
-beside the wire contract because both may import `schemas`, and neither the other's package).
+the store's `shape_match` lookup both decide here whether an outline is a known shape.
 
 Eq. 1 is the paper's measure: Hu invariants h compared as m_i = sign(h_i) log10|h_i|, skipping an
 invariant under 1e-5 in either shape, as `cv2.matchShapes` does. The measure is a setting:
