@@ -48,7 +48,7 @@ def capture(generations: int, port: int) -> tuple[str, JobStatus, int, list[Samp
 
         subs = [dx.session.declare_subscriber(key, keep(channel)) for channel, key in (
             ("request", k.all_trial_requests), ("result", k.all_trial_results),
-            ("event", k.all_job_events))]
+            ("result", k.all_trial_recordings), ("event", k.all_job_events))]
         time.sleep(0.5)
         job = dx.submit(EsPrimitiveJob(goal=EsGoal(pose=(25, 0, 0, 0, 0, 0)),
                                        optimizer=OptimizerSpec(max_generations=generations,

@@ -49,8 +49,14 @@ class Keys:
         return self._k("trials", job_id, "requests")
 
     def trial_results(self, job_id: str) -> str:
-        """Where workers put a job's outcomes in batches (`TrialOutcomes`)."""
+        """Where workers put a job's outcomes in batches (`TrialOutcomes`), without what the
+        trials recorded for viewers: what the orchestrator counts."""
         return self._k("trials", job_id, "results")
+
+    def trial_recordings(self, job_id: str) -> str:
+        """Where workers put the same batches whole, recordings included, for the recorder and
+        live views (only batches that recorded something; see `TrialOutcomes.recorded`)."""
+        return self._k("trials", job_id, "recordings")
 
     @property
     def all_trial_requests(self) -> str:
@@ -59,6 +65,10 @@ class Keys:
     @property
     def all_trial_results(self) -> str:
         return self._k("trials", "*", "results")
+
+    @property
+    def all_trial_recordings(self) -> str:
+        return self._k("trials", "*", "recordings")
 
     # workers (liveliness)
     def worker(self, worker_id: str) -> str:

@@ -83,6 +83,10 @@ class TrialOutcomes(Wire):
 
     job_id: str = Field(min_length=1, max_length=128)
     outcomes: list[TrialOutcome] = Field(min_length=1, max_length=MAX_BATCH)
+    recorded: bool = Field(False, description=(
+        "The outcomes' recordings are left out here: the same batch, whole, is on "
+        "`trials/{job}/recordings` (what the orchestrator counts need not carry what viewers "
+        "see, so its decode stays small)."))
 
     @model_validator(mode="after")
     def _one_job(self) -> TrialOutcomes:

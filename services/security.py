@@ -34,7 +34,7 @@ def _deny_rules(keys: Keys) -> list[tuple[str, str, list[str], list[str]]]:
         ("store-write", "orchestrator", ["query"],
          [keys.store("put"), keys.store("put_many"), keys.store("delete")]),
         ("take-lease", "worker", ["query"], [keys.lease]),
-        ("post-result", "worker", ["put"], [keys.all_trial_results]),
+        ("post-result", "worker", ["put"], [keys.all_trial_results, keys.all_trial_recordings]),
         ("worker-token", "worker", ["liveliness_token"], [f"{p}/workers/**"]),
         ("serve-store", "store", ["declare_queryable"], [f"{p}/store/**"]),
         ("serve-jobs", "orchestrator", ["declare_queryable"],

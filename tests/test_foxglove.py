@@ -27,11 +27,12 @@ from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from client import Client
+from schemas.codec import decode
 from schemas.es import EsPrimitiveJob, EsTrialRequest, OptimizerSpec
 from schemas.jobs import JobState
 from schemas.novelty import NoveltyExploreJob, NoveltyPushRequest, PushWorld, SomCalibrateJob
 from schemas.recording import RecordRequest
-from schemas.trials import IssuedTrial, TrialOutcome
+from schemas.trials import IssuedTrial, TrialOutcome, TrialOutcomes
 from services.foxglove_frames import TOPICS, JobView, SceneLibrary
 from services.recorder import segments, summarize_job
 from services.stack import Stack
@@ -39,6 +40,7 @@ from tests.conftest import free_port
 from workers.executors.dmp import DmpDemoExecutor
 from workers.executors.es import EsTrialExecutor
 from workers.executors.novelty import NoveltyPushExecutor
+from workers.runtime import without_recording
 
 FOXGLOVE_SCHEMAS = {"foxglove.FrameTransforms", "foxglove.SceneUpdate",
                     "foxglove.CompressedImage", "foxglove.ImageAnnotations"}
@@ -178,6 +180,37 @@ def test_an_es_job_records_the_hand_and_object_moving_in_foxglove_schemas(stack,
     assert mjcf.media_type == "application/xml"
     model = mujoco.MjModel.from_xml_string(mjcf.data.decode())
     assert model.nbody == 15 and model.body("object").id > 0
+
+
+def test_results_reach_the_orchestrator_without_recordings_and_the_recorder_whole(stack, dx):
+    """The batch the orchestrator decodes leaves the recordings out (and says so); the same
+    outcomes, recordings included, come on the recordings key; an outcome that recorded
+    nothing is put as it is."""
+    batches: dict[str, list[TrialOutcomes]] = {"results": [], "recordings": []}
+
+    def keep(name: str) -> Callable[[Any], None]:
+        return lambda s: batches[name].append(decode(TrialOutcomes, s.payload.to_bytes()))
+
+    subs = [dx.session.declare_subscriber(dx.keys.all_trial_results, keep("results")),
+            dx.session.declare_subscriber(dx.keys.all_trial_recordings, keep("recordings"))]
+    try:
+        job = dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2, threshold=0.0),
+                                       seed=6))
+        assert job.wait(timeout=60).state == JobState.DONE
+        time.sleep(0.3)
+    finally:
+        for sub in subs:
+            sub.undeclare()
+    counted = [o for b in batches["results"] if b.job_id == job.id for o in b.outcomes]
+    whole = [o for b in batches["recordings"] if b.job_id == job.id for o in b.outcomes]
+    assert len(counted) == job.status().trials_done == 7
+    assert all(b.recorded for b in batches["results"] if b.job_id == job.id)
+    assert all(o.result.recording is None for o in counted)
+    assert [(o.trial_id, o.attempt) for o in whole] == [(o.trial_id, o.attempt) for o in counted]
+    assert all(len(o.result.recording.t) >= 2 for o in whole)
+    assert [o.result.model_copy(update={"recording": None}) for o in whole] == \
+        [o.result for o in counted]
+    assert all(without_recording(o) is o for o in counted)
 
 
 def test_a_novelty_push_records_camera_frames_with_vision_annotations(stack, dx):

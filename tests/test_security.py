@@ -130,18 +130,21 @@ def test_only_workers_may_take_leases_or_post_results(secure_stack, profile):
         assert isinstance(request(s, keys.lease, ask, LeaseReply), LeaseReply)
     seen: list[bytes] = []
     with as_role(secure_stack, profile, "recorder") as rec:
-        sub = rec.declare_subscriber(keys.all_trial_results,
-                                     lambda sample: seen.append(sample.payload.to_bytes()))
+        subs = [rec.declare_subscriber(key, lambda sample: seen.append(sample.payload.to_bytes()))
+                for key in (keys.all_trial_results, keys.all_trial_recordings)]
         with as_role(secure_stack, profile, "client") as s:
             s.put(keys.trial_results("j-x"), b'{"forged": true}')
+            s.put(keys.trial_recordings("j-x"), b'{"forged": "recording"}')
         with as_role(secure_stack, profile, "worker") as s:
             s.put(keys.trial_results("j-y"), b'{"from": "worker"}')
+            s.put(keys.trial_recordings("j-y"), b'{"recorded by": "worker"}')
         deadline = time.monotonic() + 3
-        while not seen and time.monotonic() < deadline:
+        while len(seen) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
         time.sleep(0.2)
-        sub.undeclare()
-    assert seen == [b'{"from": "worker"}']
+        for sub in subs:
+            sub.undeclare()
+    assert sorted(seen) == [b'{"from": "worker"}', b'{"recorded by": "worker"}']
 
 
 def test_a_worker_cannot_impersonate_the_store(secure_stack, profile):

@@ -6,7 +6,8 @@ returns NaN, exceeds its step budget) becomes a failed outcome with the reason, 
 goes on to the next lease. A feeder thread keeps a small local queue of leases topped up (its
 credit: about `BATCH_S` of work at the measured trial time), so the lease round trip overlaps
 the trials; outcomes go back one batch per job when the queue runs dry, or before the next trial
-would keep the oldest of them waiting past `FLUSH_S`.
+would keep the oldest of them waiting past `FLUSH_S`. What the trials recorded for viewers goes
+on a key of its own, so the orchestrator decodes only what it counts.
 """
 
 from __future__ import annotations
@@ -71,6 +72,14 @@ def should_put(held: int, waited_s: float, trial_s: float | None, queue_empty: b
     past FLUSH_S."""
     return held > 0 and (queue_empty or held >= max_held
                          or waited_s + (trial_s or 0.0) >= FLUSH_S)
+
+
+def without_recording(outcome: TrialOutcome) -> TrialOutcome:
+    """The outcome with its result's recording left out (itself when it recorded nothing)."""
+    result = outcome.result
+    if getattr(result, "recording", None) is None:
+        return outcome
+    return outcome.model_copy(update={"result": result.model_copy(update={"recording": None})})
 
 
 def run_trial(executor: Executor | None, lease: Lease, worker_id: str) -> TrialOutcome:
@@ -237,13 +246,19 @@ class Worker:
                 self._cond.notify_all()  # feeders see `stop`; one in a long poll ends with it
 
     def _put(self, outcomes: list[TrialOutcome]) -> None:
-        """Put outcomes as one `TrialOutcomes` batch per job."""
+        """Put outcomes as one `TrialOutcomes` batch per job: to the orchestrator without their
+        recordings first, then whole to the recorder when they recorded something."""
         by_job: dict[str, list[TrialOutcome]] = {}
         for o in outcomes:
             by_job.setdefault(o.job_id, []).append(o)
         for job_id, batch in by_job.items():
-            self.session.put(self.keys.trial_results(job_id),
-                             encode(TrialOutcomes(job_id=job_id, outcomes=batch)))
+            counted = [without_recording(o) for o in batch]
+            recorded = any(c is not o for c, o in zip(counted, batch, strict=True))
+            self.session.put(self.keys.trial_results(job_id), encode(
+                TrialOutcomes(job_id=job_id, outcomes=counted, recorded=recorded)))
+            if recorded:
+                self.session.put(self.keys.trial_recordings(job_id),
+                                 encode(TrialOutcomes(job_id=job_id, outcomes=batch)))
         self.trials_run += len(outcomes)
 
     def close(self) -> None:
