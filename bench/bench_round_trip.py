@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_round_trip.py [--generations 150] [--repeats 3]
         [--linger-ms 10 0]
+    .venv/bin/python bench/bench_round_trip.py --anatomy [--generations 150]
 
 For each repeat and each recorder linger (`dexlab recorder --linger-ms`), starts a stack with no
 worker process, runs a worker in this process, and times, for every generation of one
@@ -10,20 +11,26 @@ back), the worker's wait from putting its last result to receiving its next leas
 settings alternate within each repeat on one machine, so drift between runs (1.5x within
 minutes here) falls on both. The job's end is polled, not subscribed to, so nothing else in
 this process competes with the worker.
+
+`--anatomy` runs one stack with tracing on (`bus.trace`: every process of the run marks the
+steps of each round trip on one clock) and prints the median time of each step, from the
+worker's put to its next trial's start.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
+from itertools import pairwise
 from pathlib import Path
 
-from bus import open_service_session
+from bus import open_service_session, trace
 from client import Client
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
 from schemas.trials import Lease, TrialOutcome
@@ -93,13 +100,58 @@ def round_trips(generations: int, linger_ms: float, port: int) -> list[float]:
             session.close()
 
 
+STEPS = ["worker.put", "worker.sent", "orchestrator.results", "orchestrator.decoded",
+         "orchestrator.driver", "orchestrator.told", "orchestrator.asked", "orchestrator.leased",
+         "worker.leases", "worker.queued", "worker.start"]
+"""The marks of one round trip, in the order they happen."""
+
+
+def steps(marks: list[tuple[int, str]]) -> dict[str, list[float]]:
+    """Seconds between consecutive STEPS for each round trip whose every step was marked in
+    order (from a put to the next trial's start)."""
+    out: dict[str, list[float]] = {f"{a} -> {b}": [] for a, b in pairwise(STEPS)}
+    chain: list[int] = []
+    for t, point in marks:
+        if point == STEPS[0]:
+            chain = [t]
+        elif chain and len(chain) < len(STEPS) and point == STEPS[len(chain)]:
+            chain.append(t)
+            if len(chain) == len(STEPS):
+                for k, (a, b) in enumerate(pairwise(STEPS)):
+                    out[f"{a} -> {b}"].append((chain[k + 1] - chain[k]) / 1e9)
+                chain = []
+    return out
+
+
+def anatomy(generations: int, port: int) -> dict[str, list[float]]:
+    """The steps of every round trip of one job, traced in the stack's processes and here."""
+    with tempfile.TemporaryDirectory() as marks:
+        os.environ["DEXLAB_TRACE_DIR"] = marks  # the stack's processes inherit it
+        trace.enable(marks)
+        try:
+            round_trips(generations, 10.0, port)
+        finally:
+            del os.environ["DEXLAB_TRACE_DIR"]
+        return steps(trace.read(marks))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--generations", type=int, default=150)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--linger-ms", type=float, nargs="+", default=[10.0, 0.0])
     ap.add_argument("--port", type=int, default=7870)
+    ap.add_argument("--anatomy", action="store_true",
+                    help="trace the steps of each round trip instead")
     args = ap.parse_args()
+    if args.anatomy:
+        found = anatomy(args.generations, args.port)
+        total = [sum(parts) for parts in zip(*found.values(), strict=True)]
+        print(f"{len(total)} round trips traced, median step times:")
+        for step, times in found.items():
+            print(f"  {step:44s} {statistics.median(times) * 1e3:6.3f} ms")
+        print(f"  {'put -> next trial starts':44s} {statistics.median(total) * 1e3:6.3f} ms")
+        return
     p50: dict[float, list[float]] = {v: [] for v in args.linger_ms}
     p90: dict[float, list[float]] = {v: [] for v in args.linger_ms}
     for r in range(args.repeats):

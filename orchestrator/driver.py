@@ -24,7 +24,7 @@ from typing import Any
 
 import zenoh
 
-from bus import DexlabError, request
+from bus import DexlabError, request, trace
 from orchestrator.jobdb import JobDB, JobRow
 from orchestrator.learners import LEARNERS, Learner, PartedLearner
 from orchestrator.learners.base import FailingLearner
@@ -232,6 +232,7 @@ class JobDriver:
 
     def _process(self, batch: list[TrialOutcome]) -> None:
         """Count the outcomes that come from live leases, then commit them as one group."""
+        trace.mark("orchestrator.driver")
         with self.lock:
             by_job: dict[str, list[Concluded]] = {}
             for o in batch:
@@ -270,6 +271,7 @@ class JobDriver:
                     rows += [("failed" if r is None else "done", w, e, job_id, t)
                              for t, r, e, w in items]
                     if self._tell(c, job, items):
+                        trace.mark("orchestrator.told")
                         self._pump(c, job)
                 if granted:  # after the pumps: their new trials are leased before this write
                     self.db.record_leases(c, [(a, w, j, t) for j, t, a, w in granted])
@@ -352,6 +354,7 @@ class JobDriver:
             issued.append(f'{{"trial_id":{json.dumps(ask.key)},"seq":{job.seq},'
                           f'"request":{body}}}')
         if rows:
+            trace.mark("orchestrator.asked")
             self.sched.add(job.row_id, new)
             self.wake_leases()
             self.db.insert_trials(c, rows)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from bus import payload_of, reply_bytes
+from bus import payload_of, reply_bytes, trace
 from orchestrator.scheduler import Grant, Scheduler
 from schemas.codec import decode
 from schemas.trials import LeaseRequest
@@ -62,6 +62,7 @@ class LeaseDesk:
         kinds = set(req.kinds)
         grants = self._grant(req, kinds)
         if grants:
+            trace.mark("orchestrator.leased")
             return lease_reply_json(grants)
         if req.wait_s <= 0:
             return lease_reply_json([], retry_after_s=0.2)
@@ -111,6 +112,7 @@ class LeaseDesk:
         grants = self._grant(p.request, p.kinds)
         if grants:
             reply_bytes(p.query, lease_reply_json(grants))
+            trace.mark("orchestrator.leased")
             return
         with self._lock:
             if worker not in self._parked:

@@ -17,7 +17,7 @@ from typing import Any
 
 import zenoh
 
-from bus import serve
+from bus import serve, trace
 from orchestrator.api import JobsApi
 from orchestrator.driver import DriverConfig, JobDriver
 from orchestrator.jobdb import JobDB
@@ -94,6 +94,7 @@ class Orchestrator:
 
     def _on_results(self, sample: zenoh.Sample) -> None:
         """A worker's batch: dropped unless this shard owns the job, else to the driver."""
+        trace.mark("orchestrator.results")
         job_id = Keys.last(str(sample.key_expr), 2)
         if not self.shard.owns(job_id) or job_id not in self.driver.active:
             return
@@ -102,6 +103,7 @@ class Orchestrator:
         except WireError as exc:
             log.warning("dropped a malformed result batch on %s: %s", sample.key_expr, exc)
             return
+        trace.mark("orchestrator.decoded")
         if batch.job_id != job_id:
             log.warning("dropped a result batch for %s put on %s", batch.job_id, sample.key_expr)
             return

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+from bus import trace
 from schemas.es import EsTrialRequest, EsTrialResult
 from schemas.trials import Lease
 from workers.executors.es import EsTrialExecutor
@@ -64,3 +65,17 @@ def test_a_generation_of_fast_trials_goes_back_in_one_batch_and_a_slow_result_at
     assert should_put(4, 0.9 * FLUSH_S, fast, queue_empty=False)
     assert should_put(8, 0.0, fast, queue_empty=False, max_held=8)
     assert not should_put(0, 1.0, fast, queue_empty=True)
+
+
+def test_trace_marks_steps_on_one_clock_only_while_enabled(tmp_path):
+    trace.mark("before")  # off: nothing is written anywhere
+    trace.enable(tmp_path)
+    try:
+        trace.mark("worker.put")
+        trace.mark("worker.sent")
+    finally:
+        trace.enable(None)
+    trace.mark("after")
+    marks = trace.read(tmp_path)
+    assert [point for _, point in marks] == ["worker.put", "worker.sent"]
+    assert marks[0][0] <= marks[1][0] <= time.time_ns()

@@ -26,6 +26,7 @@ from typing import Any
 
 import zenoh
 
+from bus import trace
 from schemas.codec import WireError, decode, encode
 from schemas.keys import Keys
 from schemas.trials import Lease, LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
@@ -172,6 +173,7 @@ class Worker:
                                           target=zenoh.QueryTarget.ALL,
                                           consolidation=zenoh.ConsolidationMode.NONE):
                     answered = True
+                    trace.mark("worker.leases")
                     if r.ok is None:
                         log.debug("lease query failed: %s", r.err.payload.to_bytes()[:200])
                         continue
@@ -189,6 +191,7 @@ class Worker:
                                 partial = True
                                 self._partial_gets += 1
                             self._cond.notify_all()
+                        trace.mark("worker.queued")
             except Exception as exc:  # the session is closing, or the router went away
                 log.debug("lease query raised: %s", exc)
             finally:
@@ -222,6 +225,7 @@ class Worker:
                     if lease is not None and len(self._queue) <= max(1, self.credit // 2):
                         self._cond.notify_all()  # below the low-water mark: ask for more
                 if lease is not None:  # run even past its deadline: clocks differ by host
+                    trace.mark("worker.start")
                     started = time.perf_counter()
                     done.append(run_trial(self.executor(lease.request.kind), lease,
                                           self.worker_id))
@@ -248,6 +252,7 @@ class Worker:
     def _put(self, outcomes: list[TrialOutcome]) -> None:
         """Put outcomes as one `TrialOutcomes` batch per job: to the orchestrator without their
         recordings first, then whole to the recorder when they recorded something."""
+        trace.mark("worker.put")
         by_job: dict[str, list[TrialOutcome]] = {}
         for o in outcomes:
             by_job.setdefault(o.job_id, []).append(o)
@@ -256,6 +261,7 @@ class Worker:
             recorded = any(c is not o for c, o in zip(counted, batch, strict=True))
             self.session.put(self.keys.trial_results(job_id), encode(
                 TrialOutcomes(job_id=job_id, outcomes=counted, recorded=recorded)))
+            trace.mark("worker.sent")
             if recorded:
                 self.session.put(self.keys.trial_recordings(job_id),
                                  encode(TrialOutcomes(job_id=job_id, outcomes=batch)))
