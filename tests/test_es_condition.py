@@ -84,6 +84,14 @@ def test_a_preconditioned_entry_probes_first_then_searches_x0_plus_m_u():
     commands = np.array([a.request.command for a in generation])
     assert np.allclose(commands, [entry.command(u) for u in entry.points])
     assert not np.allclose(commands, entry.points)  # the basis is not the identity
+    # a checkpoint keeps the optimiser's points only where they differ from the commands
+    again = EsPrimitiveLearner.from_state(job(True), json.loads(json.dumps(resumed.state())))
+    assert again.entries[0].points == entry.points and "points" in entry.part()
+    plain = EsPrimitiveLearner.create(job(False), {})
+    plain.ask()
+    assert "points" not in plain.entries[0].part()
+    assert EsPrimitiveLearner.from_state(job(False), json.loads(json.dumps(
+        plain.state()))).entries[0].points == plain.entries[0].candidates
 
 
 def test_on_an_ill_conditioned_hand_the_basis_needs_fewer_trials():

@@ -318,13 +318,14 @@ class _Entry:
         return list(tail)
 
     def part(self) -> dict[str, Any]:
-        """The entry's state without its history: a checkpoint part of constant size."""
-        return {
+        """The entry's state without its history: a checkpoint part of constant size (the
+        optimiser's points only where a basis makes them differ from the commands)."""
+        part = {
             "opt": None if self.opt is None else self.opt.state(), "rng": rng_state(self.rng),
             "phase": self.phase, "opt_seed": self.opt_seed, "deps": self.deps, "warm": self.warm,
             "probe_x0": self.probe_x0, "probe_f": self.probe_f,
             "probe_attempts": self.probe_attempts,
-            "candidates": self.candidates, "points": self.points, "slots": self.slots,
+            "candidates": self.candidates, "slots": self.slots,
             "origin": self.origin, "basis": self.basis, "probes": self.probes,
             "losses": [None if v is None else (v if np.isfinite(v) else "inf")
                        for v in self.losses],
@@ -333,6 +334,9 @@ class _Entry:
             "verify_attempts": self.verify_attempts, "final": self.final,
             "emitted": self.emitted, "failure": self.failure,
         }
+        if self.points != self.candidates:
+            part["points"] = self.points
+        return part
 
     @classmethod
     def from_state(cls, key: str, scene: EsScene, goal: EsGoal, threshold: float,
