@@ -138,7 +138,7 @@ def feed(session: zenoh.Session, keys: Keys, job_id: str, batches: int, batch: i
     started = time.monotonic()
     for b, (issued, outcomes, progress) in enumerate(payloads):
         session.put(keys.trial_requests(job_id), issued, congestion_control=BLOCK)
-        session.put(keys.trial_results(job_id), outcomes, congestion_control=BLOCK)
+        session.put(keys.trial_recordings(job_id), outcomes, congestion_control=BLOCK)
         session.put(keys.job_events(job_id), progress, congestion_control=BLOCK)
         ahead = started + (b + 1) / rate - time.monotonic()
         if ahead > 0:
@@ -156,7 +156,7 @@ def forge(session: zenoh.Session, keys: Keys, count: int, tag: str = "forged") -
     for job_id in ids:
         issued, outcomes = es_batch(job_id, 0, 1, rng)
         session.put(keys.trial_requests(job_id), encode(issued), congestion_control=BLOCK)
-        session.put(keys.trial_results(job_id), encode(outcomes), congestion_control=BLOCK)
+        session.put(keys.trial_recordings(job_id), encode(outcomes), congestion_control=BLOCK)
         session.put(keys.job_events(job_id), encode(event(job_id, 1, "started",
                                                           JobState.RUNNING)),
                     congestion_control=BLOCK)

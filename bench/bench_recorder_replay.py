@@ -47,8 +47,8 @@ def capture(generations: int, port: int) -> tuple[str, JobStatus, int, list[Samp
                                              time.time_ns()))
 
         subs = [dx.session.declare_subscriber(key, keep(channel)) for channel, key in (
-            ("request", k.all_trial_requests), ("result", k.all_trial_results),
-            ("result", k.all_trial_recordings), ("event", k.all_job_events))]
+            ("request", k.all_trial_requests), ("result", k.all_trial_recordings),
+            ("event", k.all_job_events))]
         time.sleep(0.5)
         job = dx.submit(EsPrimitiveJob(goal=EsGoal(pose=(25, 0, 0, 0, 0, 0)),
                                        optimizer=OptimizerSpec(max_generations=generations,

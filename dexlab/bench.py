@@ -71,8 +71,9 @@ def _probe(dx: Client, stop: threading.Event, rtts: list[float]) -> None:
                 outcome = TrialOutcome(job_id=lease.job_id, trial_id=lease.trial_id,
                                        worker_id="bench-probe", attempt=lease.attempt,
                                        result=ex.run(lease.request))
-                dx.session.put(dx.keys.trial_results(lease.job_id),
-                               encode(TrialOutcomes(job_id=lease.job_id, outcomes=[outcome])))
+                batch = encode(TrialOutcomes(job_id=lease.job_id, outcomes=[outcome]))
+                dx.session.put(dx.keys.trial_results(lease.job_id), batch)
+                dx.session.put(dx.keys.trial_recordings(lease.job_id), batch)  # as workers do
     finally:
         token.undeclare()
 

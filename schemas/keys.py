@@ -55,7 +55,7 @@ class Keys:
 
     def trial_recordings(self, job_id: str) -> str:
         """Where workers put the same batches whole, recordings included, for the recorder and
-        live views (only batches that recorded something; see `TrialOutcomes.recorded`)."""
+        live views."""
         return self._k("trials", job_id, "recordings")
 
     @property

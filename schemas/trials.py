@@ -79,14 +79,12 @@ class TrialOutcome(Wire):
 
 
 class TrialOutcomes(Wire):
-    """What a worker puts on `trials/{job}/results`: a batch of one job's outcomes."""
+    """A batch of one job's outcomes: a worker puts it on `trials/{job}/results` with the
+    recordings left out (what the orchestrator counts) and whole on `trials/{job}/recordings`
+    (what the recorder and live views show)."""
 
     job_id: str = Field(min_length=1, max_length=128)
     outcomes: list[TrialOutcome] = Field(min_length=1, max_length=MAX_BATCH)
-    recorded: bool = Field(False, description=(
-        "The outcomes' recordings are left out here: the same batch, whole, is on "
-        "`trials/{job}/recordings` (what the orchestrator counts need not carry what viewers "
-        "see, so its decode stays small)."))
 
     @model_validator(mode="after")
     def _one_job(self) -> TrialOutcomes:

@@ -4,12 +4,12 @@ Zenoh's threads only enqueue samples; one writer thread validates each batch onc
 message per trial, as JSON with our models' JSON Schemas as channel schemas, and what the trials
 recorded (`schemas.recording`) as Foxglove's well-known schemas (`services.foxglove_frames`:
 the hand and object moving, fingertip forces, the camera with vision's annotations, plot values;
-a result's `recording` goes there, not into its JSON copy). A result batch that recorded
-something comes whole on `trials/{job}/recordings`; its copy on `results`, which leaves the
-recordings out for the orchestrator, is skipped. Every message of a job is on one time base,
-the job's simulated time (trials end to end as counted; `publish_time` keeps when the recorder
-received it); each file holds the job's spec and seed and, once it ended, its outcome as
-metadata, and the MJCF of every scene shown as an attachment.
+a result's `recording` goes there, not into its JSON copy). Results come whole on
+`trials/{job}/recordings` (the orchestrator's copy on `results` leaves the recordings out).
+Every message of a job is on one time base, the job's simulated time (trials end to end as
+counted; `publish_time` keeps when the recorder received it); each file holds the job's spec
+and seed and, once it ended, its outcome as metadata, and the MJCF of every scene shown as an
+attachment.
 A job id is recorded only once the orchestrator confirms it (a verifier thread asks `jobs/{id}`),
 so forged ids open nothing. At most `max_open` files are open: an idle or least recently used one
 is finished and the job's next message starts `<job>.partN.mcap`. Open files are flushed every
@@ -421,7 +421,6 @@ class Recorder:
         self._decls = [
             self.session.liveliness().declare_token(k.service("recorder", uuid.uuid4().hex[:8])),
             self.session.declare_subscriber(k.all_trial_requests, self._sub("request")),
-            self.session.declare_subscriber(k.all_trial_results, self._sub("result")),
             self.session.declare_subscriber(k.all_trial_recordings, self._sub("result")),
             self.session.declare_subscriber(k.all_job_events, self._sub("event")),
         ]
@@ -486,8 +485,6 @@ class Recorder:
                 self._unannounced += 1
                 return
             batch = self._split(channel, job_id, payload, log_time)
-            if batch is None:
-                return
             if job_id in self._known:
                 self._write(job_id, batch)
             else:
@@ -502,10 +499,8 @@ class Recorder:
         """Log an unexpected failure with its traceback, throttled like the rest."""
         self._warn.warn("could not record", f"; the last: {what}", exc_info=True)
 
-    def _split(self, channel: str, job_id: str, payload: bytes, log_time: int
-               ) -> _Batch | None:
-        """Validate one sample (once) and cut it into one MCAP message per trial; None for a
-        result batch whose recordings were left out (it comes whole on `recordings` too)."""
+    def _split(self, channel: str, job_id: str, payload: bytes, log_time: int) -> _Batch:
+        """Validate one sample (once) and cut it into one MCAP message per trial."""
         if (not job_id or len(job_id) > MAX_JOB_ID or job_id.startswith(".")
                 or "*" in job_id or "$" in job_id or job_id in self._apis):
             raise _refuse(f"job_id: {job_id[:40]!r}... is no job id")
@@ -514,11 +509,8 @@ class Recorder:
             raise _refuse(f"job_id: {message.job_id[:40]!r} published on the key of {job_id!r}")
         if channel == "event":
             return _Batch(channel, [message], log_time, len(payload), final=message.state.final)
-        if channel == "request":
-            return _Batch(channel, message.trials, log_time, len(payload))
-        if message.recorded:
-            return None
-        return _Batch(channel, message.outcomes, log_time, len(payload))
+        items = message.trials if channel == "request" else message.outcomes
+        return _Batch(channel, items, log_time, len(payload))
 
     def _hold(self, job_id: str, batch: _Batch) -> None:
         """Keep a batch of a job id not yet confirmed, asking the orchestrator about it first."""

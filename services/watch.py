@@ -61,7 +61,6 @@ class Watch:
         self._thread.start()
         k = self.keys
         for channel, key in (("request", k.trial_requests(self.job_id)),
-                             ("result", k.trial_results(self.job_id)),
                              ("result", k.trial_recordings(self.job_id)),
                              ("event", k.job_events(self.job_id))):
             self._subs.append(self.session.declare_subscriber(key, self._on(channel)))
@@ -105,8 +104,6 @@ class Watch:
                 self._log(topic, self.view.clock_ns, trial.model_dump_json().encode())
             self.view.requests(message.trials)
             shown = []
-        elif message.recorded:  # it comes whole on the recordings key
-            return
         else:
             shown = []
             for outcome in message.outcomes:

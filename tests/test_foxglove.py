@@ -183,9 +183,9 @@ def test_an_es_job_records_the_hand_and_object_moving_in_foxglove_schemas(stack,
 
 
 def test_results_reach_the_orchestrator_without_recordings_and_the_recorder_whole(stack, dx):
-    """The batch the orchestrator decodes leaves the recordings out (and says so); the same
-    outcomes, recordings included, come on the recordings key; an outcome that recorded
-    nothing is put as it is."""
+    """The batch the orchestrator decodes leaves the recordings out; the same outcomes,
+    recordings included, come on the recordings key; an outcome that recorded nothing is put
+    as it is."""
     batches: dict[str, list[TrialOutcomes]] = {"results": [], "recordings": []}
 
     def keep(name: str) -> Callable[[Any], None]:
@@ -204,7 +204,6 @@ def test_results_reach_the_orchestrator_without_recordings_and_the_recorder_whol
     counted = [o for b in batches["results"] if b.job_id == job.id for o in b.outcomes]
     whole = [o for b in batches["recordings"] if b.job_id == job.id for o in b.outcomes]
     assert len(counted) == job.status().trials_done == 7
-    assert all(b.recorded for b in batches["results"] if b.job_id == job.id)
     assert all(o.result.recording is None for o in counted)
     assert [(o.trial_id, o.attempt) for o in whole] == [(o.trial_id, o.attempt) for o in counted]
     assert all(len(o.result.recording.t) >= 2 for o in whole)

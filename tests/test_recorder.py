@@ -75,7 +75,7 @@ def put(session: zenoh.Session, key: str, payload: bytes) -> None:
 def send_trials(session: zenoh.Session, job_id: str, first: int, n: int) -> None:
     issued, outcomes = es_batch(job_id, first, n, random.Random(first))
     put(session, KEYS.trial_requests(job_id), encode(issued))
-    put(session, KEYS.trial_results(job_id), encode(outcomes))
+    put(session, KEYS.trial_recordings(job_id), encode(outcomes))
 
 
 def send_event(session: zenoh.Session, job_id: str, seq: int, state: JobState) -> None:
@@ -143,7 +143,7 @@ def test_malformed_payloads_on_every_key_are_dropped_and_recording_goes_on(recor
                json.dumps({**event(REAL, 2, "progress", JobState.RUNNING).model_dump(mode="json"),
                            "type": "exploded"}).encode(),
                b'{"job_id": "' + b"x" * (2 << 20) + b'"}']
-    keys = [KEYS.trial_requests(REAL), KEYS.trial_results(REAL), KEYS.job_events(REAL)]
+    keys = [KEYS.trial_requests(REAL), KEYS.trial_recordings(REAL), KEYS.job_events(REAL)]
     for payload in hostile:
         for key in keys:
             put(bus[1], key, payload)
@@ -155,7 +155,7 @@ def test_malformed_payloads_on_every_key_are_dropped_and_recording_goes_on(recor
     assert rec.stats.malformed == sent - 1
 
     put(bus[1], KEYS.trial_requests(REAL), encode(issued))  # the recorder is still recording
-    put(bus[1], KEYS.trial_results(REAL), encode(outcomes))
+    put(bus[1], KEYS.trial_recordings(REAL), encode(outcomes))
     send_event(bus[1], REAL, 3, JobState.DONE)
     paths = [tmp_path / "records" / f"{REAL}.mcap"]
     wait_until(lambda: summarize_job(paths)["finished"], "the job's file was finished")

@@ -251,20 +251,19 @@ class Worker:
 
     def _put(self, outcomes: list[TrialOutcome]) -> None:
         """Put outcomes as one `TrialOutcomes` batch per job: to the orchestrator without their
-        recordings first, then whole to the recorder when they recorded something."""
+        recordings first, then whole to the recorder."""
         trace.mark("worker.put")
         by_job: dict[str, list[TrialOutcome]] = {}
         for o in outcomes:
             by_job.setdefault(o.job_id, []).append(o)
         for job_id, batch in by_job.items():
             counted = [without_recording(o) for o in batch]
-            recorded = any(c is not o for c, o in zip(counted, batch, strict=True))
-            self.session.put(self.keys.trial_results(job_id), encode(
-                TrialOutcomes(job_id=job_id, outcomes=counted, recorded=recorded)))
+            body = encode(TrialOutcomes(job_id=job_id, outcomes=counted))
+            self.session.put(self.keys.trial_results(job_id), body)
             trace.mark("worker.sent")
-            if recorded:
-                self.session.put(self.keys.trial_recordings(job_id),
-                                 encode(TrialOutcomes(job_id=job_id, outcomes=batch)))
+            if any(c is not o for c, o in zip(counted, batch, strict=True)):
+                body = encode(TrialOutcomes(job_id=job_id, outcomes=batch))
+            self.session.put(self.keys.trial_recordings(job_id), body)
         self.trials_run += len(outcomes)
 
     def close(self) -> None:
