@@ -1,6 +1,7 @@
 """Platform benchmarks (issue 2, item 11): the bus's cost per trial, 1 vs 2 workers, store lookups.
 
     .venv/bin/python bench/bench_platform.py [--generations 100] [--repeats 5] [--lookups 2000]
+        [--only bus scale lookup]
 
 Prints medians and ratios measured in this one run (the machines are shared and noisy, and
 their speed drifts by 1.5x within minutes here): each comparison runs its two sides in
@@ -158,17 +159,22 @@ def main() -> None:
                     help="alternating pairs per comparison; medians and ratios over them")
     ap.add_argument("--lookups", type=int, default=2000)
     ap.add_argument("--port", type=int, default=7490)
+    ap.add_argument("--only", choices=["bus", "scale", "lookup"], nargs="+",
+                    default=["bus", "scale", "lookup"], help="run only these comparisons")
     args = ap.parse_args()
-    cost = bus_cost(args.generations, args.repeats, args.port)
-    scale = scaling(args.generations // 2, args.repeats, args.port + 1)
-    p50, p99, rate = lookup_latency(args.lookups, args.port + 3)
-    _compare(cost, ("es_primitive in a local loop:", "es_primitive through the bus, 1 worker:",
-                    "bus / local, each pair:", "bus cost per trial (bus / in-process):"),
-             lambda local, bus: bus / local)
-    _compare(scale, ("es_table, 1 worker:", "es_table, 2 workers:",
-                     "1 worker / 2 workers, each pair:", "throughput 2 workers / 1 worker:"),
-             lambda one, two: one / two)
-    print(f"store ES lookup: p50 {p50:.2f} ms, p99 {p99:.2f} ms, {rate:.0f} lookups/s (1 client)")
+    if "bus" in args.only:
+        _compare(bus_cost(args.generations, args.repeats, args.port), (
+            "es_primitive in a local loop:", "es_primitive through the bus, 1 worker:",
+            "bus / local, each pair:", "bus cost per trial (bus / in-process):"),
+            lambda local, bus: bus / local)
+    if "scale" in args.only:
+        _compare(scaling(args.generations // 2, args.repeats, args.port + 1), (
+            "es_table, 1 worker:", "es_table, 2 workers:", "1 worker / 2 workers, each pair:",
+            "throughput 2 workers / 1 worker:"), lambda one, two: one / two)
+    if "lookup" in args.only:
+        p50, p99, rate = lookup_latency(args.lookups, args.port + 3)
+        print(f"store ES lookup: p50 {p50:.2f} ms, p99 {p99:.2f} ms, {rate:.0f} lookups/s "
+              "(1 client)")
 
 
 if __name__ == "__main__":

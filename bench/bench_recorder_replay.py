@@ -8,7 +8,8 @@ order, to an in-process `Recorder` (the job marked as confirmed, its status give
 times, each into a fresh data directory. Prints the process CPU per trial of each replay and
 their median; `--profile` prints the cumulative profile of one more replay. The same capture
 replays the same way, so a change to the recorder or the Foxglove conversion can be compared
-on one machine in one run.
+on one machine in one run. It also prints how long one captured result batch takes to decode
+whole (the recorder's copy) and without its recordings (the orchestrator's).
 """
 
 from __future__ import annotations
@@ -19,17 +20,21 @@ import pstats
 import statistics
 import tempfile
 import time
+import timeit
 from pathlib import Path
 from typing import Any
 
 import zenoh
 
 from client import Client
+from schemas.codec import decode, encode
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
 from schemas.jobs import JobStatus
 from schemas.keys import Keys
+from schemas.trials import TrialOutcomes
 from services.recorder import Recorder
 from services.stack import Stack
+from workers.runtime import without_recording
 
 Sample = tuple[str, str, bytes, int]
 
@@ -80,6 +85,22 @@ def replay(session: zenoh.Session, job_id: str, status: JobStatus, samples: list
         return cpu
 
 
+def decode_times(samples: list[Sample]) -> tuple[float, float, int, int]:
+    """Median decode time (s) and size of the captured result batches, whole (what the
+    recorder reads) and without their recordings (what the orchestrator reads)."""
+    whole, counted, sizes, counted_sizes = [], [], [], []
+    for _channel, _key, payload, _t in (s for s in samples if s[0] == "result"):
+        batch = decode(TrialOutcomes, payload)
+        small = encode(TrialOutcomes(job_id=batch.job_id,
+                                     outcomes=[without_recording(o) for o in batch.outcomes]))
+        for body, times, size in ((payload, whole, sizes), (small, counted, counted_sizes)):
+            size.append(len(body))
+            times.append(min(timeit.repeat(lambda b=body: decode(TrialOutcomes, b),
+                                           number=20, repeat=3)) / 20)
+    return (statistics.median(whole), statistics.median(counted),
+            int(statistics.median(sizes)), int(statistics.median(counted_sizes)))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--generations", type=int, default=200)
@@ -90,6 +111,10 @@ def main() -> None:
     job_id, status, trials, samples = capture(args.generations, args.port)
     counts = {c: sum(s[0] == c for s in samples) for c in ("request", "result", "event")}
     print(f"captured {len(samples)} samples of {trials} trials: {counts}")
+    whole, counted, size, counted_size = decode_times(samples)
+    print(f"a result batch decodes in {whole * 1e6:.0f} us whole ({size} bytes, the "
+          f"recorder's) and {counted * 1e6:.0f} us without its recordings ({counted_size} "
+          "bytes, the orchestrator's)")
     conf = zenoh.Config()
     conf.insert_json5("scouting/multicast/enabled", "false")
     with zenoh.open(conf) as session:  # the replayed recorder's verifier is never asked
