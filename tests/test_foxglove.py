@@ -205,10 +205,12 @@ def test_results_reach_the_orchestrator_without_recordings_and_the_recorder_whol
     whole = [o for b in batches["recordings"] if b.job_id == job.id for o in b.outcomes]
     assert len(counted) == job.status().trials_done == 7
     assert all(o.result.recording is None for o in counted)
-    assert [(o.trial_id, o.attempt) for o in whole] == [(o.trial_id, o.attempt) for o in counted]
+    # two workers: batches of one generation may come in either order on the two keys
+    by_trial = {(o.trial_id, o.attempt): o for o in counted}
+    assert sorted(by_trial) == sorted((o.trial_id, o.attempt) for o in whole)
     assert all(len(o.result.recording.t) >= 2 for o in whole)
-    assert [o.result.model_copy(update={"recording": None}) for o in whole] == \
-        [o.result for o in counted]
+    assert all(o.result.model_copy(update={"recording": None})
+               == by_trial[o.trial_id, o.attempt].result for o in whole)
     assert all(without_recording(o) is o for o in counted)
 
 
