@@ -37,8 +37,10 @@ def mark(point: str) -> None:
 def _write(line: str) -> None:
     global _file
     with _lock:
+        if _dir is None:  # turned off since `mark` looked
+            return
         if _file is None:
-            _file = open(os.path.join(_dir or ".", f"{os.getpid()}.trace"), "a",  # noqa: SIM115
+            _file = open(os.path.join(_dir, f"{os.getpid()}.trace"), "a",  # noqa: SIM115
                          buffering=1)
         _file.write(line)
 
