@@ -341,6 +341,7 @@ class JobDriver:
             return
         budget = job.spec.trial_step_budget
         new: list[tuple[str, str, str]] = []
+        groups: dict[str, str] = {}
         rows: list[tuple[str, str, str, str, int]] = []
         issued: list[str] = []
         for ask in asks:
@@ -350,12 +351,14 @@ class JobDriver:
                 req = req.model_copy(update={"step_budget": budget})
             body = req.model_dump_json()
             new.append((ask.key, req.kind, body))
+            if ask.group is not None:
+                groups[ask.key] = ask.group
             rows.append((job.row_id, ask.key, req.kind, body, job.seq))
             issued.append(f'{{"trial_id":{json.dumps(ask.key)},"seq":{job.seq},'
                           f'"request":{body}}}')
         if rows:
             trace.mark("orchestrator.asked")
-            self.sched.add(job.row_id, new)
+            self.sched.add(job.row_id, new, groups=groups)
             self.wake_leases()
             self.db.insert_trials(c, rows)
             self._outgoing.append((self.keys.trial_requests(job.row_id), (

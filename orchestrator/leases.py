@@ -28,7 +28,8 @@ def lease_reply_json(grants: list[Grant], retry_after_s: float = 0.0) -> bytes:
     """A `LeaseReply`'s JSON, with each request's stored JSON spliced in as it is."""
     leases = ",".join(
         f'{{"job_id":{json.dumps(g.job_id)},"trial_id":{json.dumps(g.trial_id)},'
-        f'"attempt":{g.attempt},"deadline":{g.deadline!r},"request":{g.body}}}'
+        f'"attempt":{g.attempt},"deadline":{g.deadline!r},"request":{g.body}'
+        + ("}" if g.group is None else f',"group":{json.dumps(g.group)}}}')
         for g in grants)
     return f'{{"leases":[{leases}],"retry_after_s":{retry_after_s!r}}}'.encode()
 
@@ -86,10 +87,12 @@ class LeaseDesk:
         would wait out `lease_s`)."""
         if self.gone(req.worker_id):
             return []
-        share = self.sched.fair_share(req.worker_id, kinds, self.live_workers())
+        workers = self.live_workers()
+        share = self.sched.fair_share(req.worker_id, kinds, workers)
         if share == 0:
             return []
-        return self.sched.lease(req.worker_id, kinds, min(req.max_trials, share), time.time())
+        return self.sched.lease(req.worker_id, kinds, min(req.max_trials, share), time.time(),
+                                workers=workers)
 
     def wake(self) -> None:
         """Serve parked queries (oldest first) with the trials there are for them; one whose

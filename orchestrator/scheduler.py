@@ -2,13 +2,16 @@
 
 Fair sharing: each trial of a lease batch goes to the job with the fewest trials out on lease
 right now (ties to the job served longest ago), so several jobs progress together whatever
-their sizes. Thread-safe behind its own short lock: the lease path (zenoh query threads) and
-the result path (the job driver) never wait on each other's longer work.
+their sizes. A learner's group of trials (an ES entry's generation) is leased whole to one
+worker when the batch has room for it, so the worker that finishes it can report it at once.
+Thread-safe behind its own short lock: the lease path (zenoh query threads) and the result
+path (the job driver) never wait on each other's longer work.
 """
 
 from __future__ import annotations
 
 import heapq
+import itertools
 import threading
 from collections import deque
 from dataclasses import dataclass, field
@@ -34,6 +37,7 @@ class Grant:
     attempt: int
     deadline: float
     body: str  # the request's JSON, serialised once when the learner asked for it
+    group: str | None = None
 
 
 @dataclass
@@ -42,6 +46,7 @@ class _Trial:
     body: str
     attempts: int = 0
     revoked: bool = False  # its last lease expired or its worker died
+    group: str | None = None
 
 
 @dataclass
@@ -49,11 +54,29 @@ class _JobQueue:
     lease_s: float
     pending: dict[str, deque[str]] = field(default_factory=dict)  # kind -> trial ids
     trials: dict[str, _Trial] = field(default_factory=dict)  # every open trial of the job
+    groups: dict[str, int] = field(default_factory=dict)  # open trials by group
     leased: int = 0
     last_served: int = 0
 
     def pending_count(self, kinds: set[str] | None = None) -> int:
         return sum(len(q) for k, q in self.pending.items() if kinds is None or k in kinds)
+
+    def open(self, trial_id: str, trial: _Trial) -> None:
+        """Make `trial` open (not yet queued)."""
+        self.trials[trial_id] = trial
+        if trial.group is not None:
+            self.groups[trial.group] = self.groups.get(trial.group, 0) + 1
+
+    def drop(self, trial_id: str) -> _Trial | None:
+        """Forget an open trial (concluded or closed); None if it was not open."""
+        trial = self.trials.pop(trial_id, None)
+        if trial is not None and trial.group is not None:
+            left = self.groups[trial.group] - 1
+            if left:
+                self.groups[trial.group] = left
+            else:
+                del self.groups[trial.group]
+        return trial
 
 
 class Scheduler:
@@ -73,13 +96,16 @@ class Scheduler:
             self._jobs.setdefault(job_id, _JobQueue(lease_s))
 
     def add(self, job_id: str, trials: list[tuple[str, str, str]],
-            attempts: dict[str, int] | None = None) -> None:
+            attempts: dict[str, int] | None = None,
+            groups: dict[str, str] | None = None) -> None:
         """Queue `(trial_id, kind, request JSON)` trials of a job, with their earlier attempts
-        (a resumed job's); the job must be known."""
+        (a resumed job's) and their groups (`Ask.group`); the job must be known."""
+        attempts, groups = attempts or {}, groups or {}
         with self._lock:
             q = self._jobs[job_id]
             for trial_id, kind, body in trials:
-                q.trials[trial_id] = _Trial(kind, body, (attempts or {}).get(trial_id, 0))
+                q.open(trial_id, _Trial(kind, body, attempts.get(trial_id, 0),
+                                        group=groups.get(trial_id)))
                 q.pending.setdefault(kind, deque()).append(trial_id)
 
     def remove_job(self, job_id: str) -> None:
@@ -91,10 +117,20 @@ class Scheduler:
             for trial_id in q.trials:
                 self._drop_lease((job_id, trial_id))
 
-    def lease(self, worker_id: str, kinds: set[str], n: int, now: float) -> list[Grant]:
-        """Hand up to `n` trials of `kinds` to `worker_id`, fairly across jobs."""
+    def lease(self, worker_id: str, kinds: set[str], n: int, now: float,
+              workers: int = 1) -> list[Grant]:
+        """Hand up to `n` trials of `kinds` to `worker_id`, fairly across jobs: one trial at a
+        time by rank, or a group of trials at once (`_pick`). A group goes whole, or as much of
+        it as fits when it comes first; a later one that does not fit waits for the worker's
+        next ask, and its job sits out the rest of the batch.
+
+        A worker keeps busy while one group's results travel if it holds part of another, so
+        with fewer than two open groups for each of the `workers` live workers, each group is
+        split among as many workers as that takes (`_spread`)."""
         grants: list[Grant] = []
         with self._lock:
+            spread = _spread(workers, sum(len(q.groups) for q in self._jobs.values()))
+            taken: dict[str, dict[str, int]] = {}  # this batch's trials by job and group
             ranked = [(q.leased, q.last_served, job_id) for job_id, q in self._jobs.items()
                       if q.pending_count(kinds)]
             heapq.heapify(ranked)
@@ -102,21 +138,29 @@ class Scheduler:
                 _, _, job_id = heapq.heappop(ranked)
                 q = self._jobs[job_id]
                 kind = next(k for k, ids in q.pending.items() if ids and k in kinds)
-                trial_id = q.pending[kind].popleft()
-                t = q.trials[trial_id]
-                t.attempts += 1
-                t.revoked = False
-                info = LeaseInfo(worker_id, now + q.lease_s, t.attempts)
-                self._leases[(job_id, trial_id)] = info
-                self._held[worker_id] = self._held.get(worker_id, 0) + 1
-                q.leased += 1
+                picked = _pick(q, q.pending[kind], n - len(grants), not grants, spread,
+                               taken.setdefault(job_id, {}))
+                if not picked:
+                    continue  # this job sits out the rest of the batch
+                grants += [self._grant(worker_id, job_id, q, t, now) for t in picked]
                 self._tick += 1
                 q.last_served = self._tick
-                grants.append(Grant(job_id, trial_id, t.attempts, info.deadline, t.body))
-                self._granted.append((job_id, trial_id, t.attempts, worker_id))
                 if q.pending_count(kinds):
                     heapq.heappush(ranked, (q.leased, q.last_served, job_id))
         return grants
+
+    def _grant(self, worker_id: str, job_id: str, q: _JobQueue, trial_id: str,
+               now: float) -> Grant:
+        """Lease one trial popped from its queue (under the lock)."""
+        t = q.trials[trial_id]
+        t.attempts += 1
+        t.revoked = False
+        info = LeaseInfo(worker_id, now + q.lease_s, t.attempts)
+        self._leases[(job_id, trial_id)] = info
+        self._held[worker_id] = self._held.get(worker_id, 0) + 1
+        q.leased += 1
+        self._granted.append((job_id, trial_id, t.attempts, worker_id))
+        return Grant(job_id, trial_id, t.attempts, info.deadline, t.body, t.group)
 
     @property
     def granted_unrecorded(self) -> int:
@@ -154,7 +198,7 @@ class Scheduler:
                 return None
             else:
                 q.pending[t.kind].remove(trial_id)
-            del q.trials[trial_id]
+            q.drop(trial_id)
             return t.kind
 
     def close(self, job_id: str, trial_id: str) -> None:
@@ -162,7 +206,7 @@ class Scheduler:
         place in the queue (a lost lease is re-queued before it is found out of attempts)."""
         with self._lock:
             q = self._jobs.get(job_id)
-            t = q.trials.pop(trial_id, None) if q else None
+            t = q.drop(trial_id) if q else None
             if q is None or t is None:
                 return
             if self._drop_lease((job_id, trial_id)) is not None:
@@ -223,3 +267,46 @@ class Scheduler:
         """Trials waiting for a lease, over every job (of `kinds`, if given)."""
         with self._lock:
             return sum(q.pending_count(kinds) for q in self._jobs.values())
+
+
+SCAN = 256
+"""How far into a job's queue a lease looks past groups the batch may take no more of."""
+
+
+def _pick(q: _JobQueue, ids: deque[str], room: int, first: bool, spread: int,
+          taken: dict[str, int]) -> list[str]:
+    """Take the next trials for a batch out of a job's queue `ids`: one ungrouped trial, or the
+    run of a group's trials in a row, at most `room`. A group goes whole unless it is the
+    batch's first (then as much as fits); split `spread` ways, a batch takes its part of
+    each group (`taken` counts them) and looks past groups whose part it has."""
+    for i, trial_id in enumerate(itertools.islice(ids, SCAN)):
+        group = q.trials[trial_id].group
+        if group is None:
+            del ids[i]
+            return [trial_id]
+        part = -(-q.groups[group] // spread) - taken.get(group, 0)
+        if spread > 1 and part <= 0:
+            continue
+        run = 0
+        for other in itertools.islice(ids, i, i + room + 1):
+            if q.trials[other].group != group:
+                break
+            run += 1
+        want = min(run, part) if spread > 1 else run
+        if want > room and not first:
+            return []
+        take = min(want, room)
+        ids.rotate(-i)
+        out = [ids.popleft() for _ in range(take)]
+        ids.rotate(i)
+        taken[group] = taken.get(group, 0) + take
+        return out
+    return []
+
+
+def _spread(workers: int, groups: int) -> int:
+    """Among how many workers to split each open group so that every one of `workers` holds
+    parts of about two groups (1: lease groups whole)."""
+    if groups == 0:
+        return 1
+    return max(1, min(workers, -(-2 * workers // groups)))

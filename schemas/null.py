@@ -36,4 +36,8 @@ class NullJob(JobSpecBase):
     width: int = Field(64, ge=1, le=100_000, description="Trials asked for at a time.")
     sleep_s: Finite = Field(0.0, ge=0, le=60, description="Wall time of each trial.")
     fail_every: int = Field(0, ge=0, description="Make every n-th trial fail (0: none).")
+    group: int = Field(0, ge=0, le=10_000, description=(
+        "Ask trials in groups of this many that the learner waits on together, as an ES "
+        "generation is: `width // group` chains, each asking its next group only when the "
+        "last one is all told (0: every trial on its own)."))
 

@@ -58,6 +58,9 @@ class Lease(Wire):
     attempt: int
     deadline: float
     request: TrialRequest
+    group: str | None = Field(None, max_length=256, description="The trials the learner waits "
+                              "on together (an ES entry's generation): the worker puts results "
+                              "as soon as it holds no more leases of their group.")
 
 
 class LeaseReply(Wire):

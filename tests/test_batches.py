@@ -217,6 +217,31 @@ def test_results_the_orchestrator_never_committed_are_simply_rerun(tmp_path, end
         w.die()
 
 
+def test_a_group_goes_whole_to_one_worker_and_its_chain_goes_on_once_all_of_it_is_told(
+        services):
+    st, orchestrator = services
+    orchestrator()
+    with Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        job = dx.submit(NullJob(trials=9, width=6, group=3))  # two chains of 3-trial groups
+        w = PlayedWorker(st.endpoint, st.keys, "w1")
+        first = w.lease(5)  # g1 (3 more) does not fit in what is left: it waits
+        assert [(le.trial_id, le.group) for le in first] == [(f"t{i}", "g0") for i in range(3)]
+        second = w.lease(5)
+        assert [le.group for le in second] == ["g1"] * 3
+        w.put([w.outcome(le) for le in first[:2]])
+        time.sleep(0.3)
+        assert w.lease(5) == []  # the chain waits on all of g0
+        w.put([w.outcome(first[2])])
+        third: list[Lease] = []
+        until(lambda: third.extend(w.lease(5)) or third, 10, "g0's chain asked nothing more")
+        assert [(le.trial_id, le.group) for le in third] == [(f"t{i}", "g2") for i in (6, 7, 8)]
+        w.put([w.outcome(le) for le in second + third])
+        status = job.wait(timeout=30)
+        assert (status.state, status.trials_done) == ("done", 9)
+        assert counted(st.data_dir, job.id) == {"done": 9}
+        w.die()
+
+
 def test_many_quick_trials_through_real_workers_are_each_counted_once(stack_factory):
     st = stack_factory(workers=2)
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:

@@ -95,3 +95,32 @@ def test_a_closed_trial_leaves_its_queue_even_after_its_lease_was_requeued():
     s.close("j", "t1")  # out of attempts: it must not be leased again
     assert s.queued_total() == 1 and s.open_trials("j") == 1
     assert [g.trial_id for g in s.lease("w", {"k"}, 8, 6.0)] == ["t2"]
+
+
+def grouped(s: Scheduler, job: str, groups: dict[str, int]) -> None:
+    """Queue `groups` (name: size) of a job, each group's trials in a row."""
+    s.add_job(job, lease_s=30.0)
+    trials = [(f"{g}-{i}", "k", "{}") for g, n in groups.items() for i in range(n)]
+    s.add(job, trials, groups={t: t.split("-")[0] for t, _, _ in trials})
+
+
+def test_one_worker_gets_whole_groups_and_a_group_that_does_not_fit_waits():
+    s = Scheduler()
+    grouped(s, "j", {"a": 3, "b": 3})
+    grants = s.lease("w", {"k"}, 5, 0.0, workers=1)
+    assert [(g.trial_id, g.group) for g in grants] == [("a-0", "a"), ("a-1", "a"), ("a-2", "a")]
+    assert [g.trial_id for g in s.lease("w", {"k"}, 2, 0.0, workers=1)] == ["b-0", "b-1"]
+    queued(s, "other", ["x"])  # a job of ungrouped trials fills the room a group left
+    assert [g.trial_id for g in s.lease("w", {"k"}, 8, 0.0, workers=1)] == ["x", "b-2"]
+
+
+def test_with_fewer_than_two_groups_a_worker_each_group_is_split_among_workers():
+    s = Scheduler()
+    grouped(s, "j", {"a": 3, "b": 3})
+    first = s.lease("w1", {"k"}, 6, 0.0, workers=2)
+    assert [g.trial_id for g in first] == ["a-0", "a-1", "b-0", "b-1"]
+    assert [g.trial_id for g in s.lease("w2", {"k"}, 6, 0.0, workers=2)] == ["a-2", "b-2"]
+    for t, w in [("a-0", "w1"), ("a-1", "w1"), ("a-2", "w2")]:
+        assert s.accept("j", t, w, 1) == "k"
+    grouped(s, "j2", {"c": 4, "d": 4, "e": 4, "f": 4})  # 5 open groups: no need to split
+    assert [g.group for g in s.lease("w1", {"k"}, 8, 0.0, workers=2)] == ["c"] * 4 + ["d"] * 4

@@ -8,7 +8,7 @@ from bus import trace
 from schemas.es import EsTrialRequest, EsTrialResult
 from schemas.trials import Lease
 from workers.executors.es import EsTrialExecutor
-from workers.runtime import FLUSH_S, run_trial, should_put
+from workers.runtime import FLUSH_S, closes_group, run_trial, should_put
 
 
 def lease(request: EsTrialRequest) -> Lease:
@@ -56,15 +56,27 @@ def test_step_budget_exceptions_and_nan_become_failed_trials():
 def test_a_generation_of_fast_trials_goes_back_in_one_batch_and_a_slow_result_at_once():
     fast = 0.2 * FLUSH_S
     # three 0.2 x FLUSH_S trials queued: the first two outcomes wait, the third goes with them
-    assert not should_put(1, 0.0, fast, queue_empty=False)
-    assert not should_put(2, fast, fast, queue_empty=False)
-    assert should_put(3, 2 * fast, fast, queue_empty=True)
+    assert not should_put(1, 0.0, fast, now=False)
+    assert not should_put(2, fast, fast, now=False)
+    assert should_put(3, 2 * fast, fast, now=True)
     # a trial as long as FLUSH_S never keeps the one before it waiting
-    assert should_put(1, 0.0, FLUSH_S, queue_empty=False)
+    assert should_put(1, 0.0, FLUSH_S, now=False)
     # the oldest may not wait past FLUSH_S, and a full batch goes at once
-    assert should_put(4, 0.9 * FLUSH_S, fast, queue_empty=False)
-    assert should_put(8, 0.0, fast, queue_empty=False, max_held=8)
-    assert not should_put(0, 1.0, fast, queue_empty=True)
+    assert should_put(4, 0.9 * FLUSH_S, fast, now=False)
+    assert should_put(8, 0.0, fast, now=False, max_held=8)
+    assert not should_put(0, 1.0, fast, now=True)
+
+
+def test_the_last_held_trial_of_a_group_closes_it():
+    def of(trial_id: str, group: str | None) -> Lease:
+        return lease(EsTrialRequest()).model_copy(update={"trial_id": trial_id, "group": group})
+
+    queue = [of("e1-gen3-2", "e1"), of("e2-gen0-0", "e2"), of("x", None)]
+    assert not closes_group(of("e1-gen3-1", "e1"), queue)  # e1-gen3-2 is still to run
+    assert closes_group(of("e3-gen1-2", "e3"), queue)  # e3's learner waits on it alone now
+    assert not closes_group(of("y", None), [])  # ungrouped: the batch rules decide
+    wire = Lease.model_validate_json(of("e1-gen0-0", "e1").model_dump_json())
+    assert wire.group == "e1"
 
 
 def test_trace_marks_steps_on_one_clock_only_while_enabled(tmp_path):

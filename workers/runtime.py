@@ -5,8 +5,9 @@ Stateless: every outcome is a function of its lease's request. Whatever a trial 
 returns NaN, exceeds its step budget) becomes a failed outcome with the reason, and the worker
 goes on to the next lease. A feeder thread keeps a small local queue of leases topped up (its
 credit: about `BATCH_S` of work at the measured trial time), so the lease round trip overlaps
-the trials; outcomes go back one batch per job when the queue runs dry, or before the next trial
-would keep the oldest of them waiting past `FLUSH_S`. What the trials recorded for viewers goes
+the trials; outcomes go back one batch per job when the queue runs dry, when a trial closes the
+group of trials its learner waits on (an ES generation), or before the next trial would keep
+the oldest of them waiting past `FLUSH_S`. What the trials recorded for viewers goes
 on a key of its own, so the orchestrator decodes only what it counts.
 """
 
@@ -66,13 +67,18 @@ def _non_finite(value: Any, path: str = "result") -> str | None:
     return None
 
 
-def should_put(held: int, waited_s: float, trial_s: float | None, queue_empty: bool,
+def should_put(held: int, waited_s: float, trial_s: float | None, now: bool,
                max_held: int = MAX_CREDIT) -> bool:
-    """Whether to put the `held` finished outcomes now: the queue ran dry, they fill a batch,
-    or one more trial (about `trial_s`) would keep the oldest, done `waited_s` ago, waiting
-    past FLUSH_S."""
-    return held > 0 and (queue_empty or held >= max_held
-                         or waited_s + (trial_s or 0.0) >= FLUSH_S)
+    """Whether to put the `held` finished outcomes: `now` (the queue ran dry, or the last one
+    closed a group the learner waits on), they fill a batch, or one more trial (about
+    `trial_s`) would keep the oldest, done `waited_s` ago, waiting past FLUSH_S."""
+    return held > 0 and (now or held >= max_held or waited_s + (trial_s or 0.0) >= FLUSH_S)
+
+
+def closes_group(finished: Lease, queue: Iterable[Lease]) -> bool:
+    """Whether `finished` was the last of its group (`Lease.group`) that this worker holds:
+    the learner may be waiting on nothing else."""
+    return finished.group is not None and all(q.group != finished.group for q in queue)
 
 
 def without_recording(outcome: TrialOutcome) -> TrialOutcome:
@@ -230,6 +236,7 @@ class Worker:
                     done.append(run_trial(self.executor(lease.request.kind), lease,
                                           self.worker_id))
                     took = time.perf_counter() - started
+                    trace.mark("worker.done")
                     # a falling time is believed at once (the first trial of a scene compiles
                     # its model), a rising one by halves
                     self._trial_s = took if self._trial_s is None or took < self._trial_s else (
@@ -238,9 +245,10 @@ class Worker:
                 with self._cond:
                     self._running = 0
                     empty = not self._queue
+                    awaited = lease is not None and closes_group(lease, self._queue)
                     self._cond.notify_all()  # a feeder may ask now
-                if should_put(len(done), time.monotonic() - first_done, self._trial_s, empty,
-                              self.max_credit):
+                if should_put(len(done), time.monotonic() - first_done, self._trial_s,
+                              empty or awaited, self.max_credit):
                     self._put(done)
                     done, first_done = [], 0.0
         finally:

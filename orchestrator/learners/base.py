@@ -26,10 +26,15 @@ def expect_spec(spec: JobSpec, kind: type[S], learner: type) -> S:
 
 @dataclass(frozen=True)
 class Ask:
-    """One trial the learner wants run; `key` is unique within the job and names the trial."""
+    """One trial the learner wants run; `key` is unique within the job and names the trial.
+
+    `group` names the trials the learner waits on together (an ES entry's generation): they
+    are leased to one worker when its share allows, and it puts their results as soon as it
+    holds no more of them, so the learner that waits on them is told at once."""
 
     key: str
     request: TrialRequest
+    group: str | None = None
 
 
 @dataclass(frozen=True)

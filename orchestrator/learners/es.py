@@ -146,7 +146,8 @@ class _Entry:
     def ask(self, noise: NoiseSpec, record: RecordSpec) -> list[Ask]:
         """This entry's next trials: a generation's candidates, or the final measurement; the
         first candidate (the modified ES's re-executed parent) and the final measurement record
-        full streams for viewers, the others their start and end (`record`)."""
+        full streams for viewers, the others their start and end (`record`). They form one
+        group: the entry waits on all of them."""
         if self.phase in ("wait", "probed", "done") or self.slots:
             return []
         if self.phase == "probe":
@@ -180,7 +181,8 @@ class _Entry:
         ends = RecordRequest() if record.every_trial else None
         return [Ask(name, EsTrialRequest(scene=self.scene, command=x, noise=noise,
                                          seed=int(self.rng.integers(0, 2**32)),
-                                         record=sampled if k == 0 else ends))
+                                         record=sampled if k == 0 else ends),
+                    group=self.key)  # one batch of an entry is open at a time
                 for k, (name, x) in enumerate(zip(names, self.candidates, strict=True))]
 
     # telling -----------------------------------------------------------------------------

@@ -1,7 +1,9 @@
 """The `null` job's learner: asks for null trials, `width` at a time, until `trials` are counted.
 
 Nothing is learned: it exists to drive the platform (leases, batches, counting, checkpoints)
-at full speed in benchmarks and tests, through the same protocol as every learner.
+at full speed in benchmarks and tests, through the same protocol as every learner. With
+`group` set it asks the way a generational learner does: chains of groups, each group asked
+when the chain's last one is all told, so the round trip between groups is on the path.
 """
 
 from __future__ import annotations
@@ -27,14 +29,22 @@ class NullLearner:
         self.outstanding: set[str] = set(state.get("outstanding", []))
 
     def ask(self) -> list[Ask]:
-        """New trials up to `width` in flight and `trials` in all."""
-        room = min(self.spec.width - len(self.outstanding), self.spec.trials - self.asked)
+        """New trials up to `width` in flight and `trials` in all: one at a time, or whole
+        groups, each of a chain whose last group is all told."""
+        size = self.spec.group
+        if size:
+            busy = {int(k[1:]) // size for k in self.outstanding}  # groups still open
+            room = max(1, self.spec.width // size) - len(busy)
+            room = min(max(0, room) * size, self.spec.trials - self.asked)
+        else:
+            room = min(self.spec.width - len(self.outstanding), self.spec.trials - self.asked)
         asks = []
         for n in range(self.asked, self.asked + max(0, room)):
             fail = self.spec.fail_every > 0 and (n + 1) % self.spec.fail_every == 0
             key = f"t{n}"
             self.outstanding.add(key)
-            asks.append(Ask(key, NullTrialRequest(seed=n, sleep_s=self.spec.sleep_s, fail=fail)))
+            asks.append(Ask(key, NullTrialRequest(seed=n, sleep_s=self.spec.sleep_s, fail=fail),
+                            group=f"g{n // size}" if size else None))
         self.asked += len(asks)
         return asks
 
