@@ -19,9 +19,10 @@ services:
     ports:
       - "7447:7447"
 
-  # One orchestrator by default; with DEXLAB_SHARDS=2 and `--profile sharded`, two shards
-  # that each own the jobs whose ids hash to them (each its own SQLite file in /data):
-  #   DEXLAB_SHARDS=2 docker compose --profile sharded up
+  # One orchestrator and one recorder by default; with DEXLAB_SHARDS=2, DEXLAB_RECORDERS=2 and
+  # `--profile sharded`, two of each: orchestrator shards own the jobs whose ids hash to them
+  # (each its own SQLite file in /data), recorder shards write the recordings of theirs:
+  #   DEXLAB_SHARDS=2 DEXLAB_RECORDERS=2 docker compose --profile sharded up
   orchestrator:
     <<: *dexlab
     command: ["orchestrator", "--connect", "tcp/router:7447", "--data", "/data",
@@ -39,7 +40,14 @@ services:
 
   recorder:
     <<: *dexlab
-    command: ["recorder", "--connect", "tcp/router:7447", "--data", "/data"]
+    command: ["recorder", "--connect", "tcp/router:7447", "--data", "/data",
+              "--shard", "0/${DEXLAB_RECORDERS:-1}"]
+
+  recorder-1:
+    <<: *dexlab
+    profiles: [sharded]
+    command: ["recorder", "--connect", "tcp/router:7447", "--data", "/data",
+              "--shard", "1/${DEXLAB_RECORDERS:-2}"]
 
   # The web dashboard (`dexlab dashboard`) on http://127.0.0.1:8080/: it listens on every
   # interface inside its container, and the port is published on the host's loopback only.

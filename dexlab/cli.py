@@ -111,9 +111,11 @@ def cmd_up(args: argparse.Namespace) -> None:
     dashboard = _dashboard_listen(args.dashboard)
     stack = Stack(data_dir=args.data, endpoint=args.listen, workers=n, prefix=args.prefix,
                   router_in_process=False, config_file=args.config,
-                  orchestrators=args.orchestrators, dashboard=dashboard)
+                  orchestrators=args.orchestrators, recorders=args.recorders,
+                  dashboard=dashboard)
     print(f"starting router on {args.listen}, {args.orchestrators} orchestrator shard(s), "
-          f"store, recorder, {n} workers{', dashboard' if dashboard else ''} "
+          f"store, {args.recorders} recorder shard(s), {n} workers"
+          f"{', dashboard' if dashboard else ''} "
           f"(data in {args.data})", flush=True)
     try:
         stack.start()
@@ -133,8 +135,8 @@ def cmd_service(args: argparse.Namespace) -> None:
 
         router_main(args.listen, args.config)
     elif name == "orchestrator":
+        from bus.shards import Shard
         from orchestrator.service import main as orch_main
-        from orchestrator.shards import Shard
 
         orch_main(_endpoints(args), args.data, args.prefix, args.config, Shard.parse(args.shard))
     elif name == "store":
@@ -142,10 +144,11 @@ def cmd_service(args: argparse.Namespace) -> None:
 
         store_main(_endpoints(args), args.data, args.prefix, args.config)
     elif name == "recorder":
+        from bus.shards import Shard
         from services.recorder import main as rec_main
 
         rec_main(_endpoints(args), args.data, args.prefix, args.config, args.max_open,
-                 args.linger_ms / 1000.0)
+                 args.linger_ms / 1000.0, Shard.parse(args.shard))
     elif name == "worker":
         from workers.runtime import main as worker_main
 
@@ -487,6 +490,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=Path, default=None)
     p.add_argument("--orchestrators", type=int, default=1, metavar="N",
                    help="orchestrator shards, each owning the jobs whose ids hash to it")
+    p.add_argument("--recorders", type=int, default=1, metavar="N",
+                   help="recorder shards, each writing the jobs whose ids hash to it")
     p.add_argument("--dashboard", default=None, metavar="HOST:PORT|off",
                    help="where the web dashboard serves its page (default 127.0.0.1:8080, or a "
                         "free port if that one is taken; the URL is printed)")
@@ -504,6 +509,9 @@ def parser() -> argparse.ArgumentParser:
             p.add_argument("--shard", default="0/1", metavar="I/N",
                            help="this process is shard I of N (each has its own SQLite file)")
         if name == "recorder":
+            p.add_argument("--shard", default="0/1", metavar="I/N",
+                           help="this process is recorder shard I of N: it writes the jobs "
+                                "whose ids hash to it")
             p.add_argument("--max-open", type=int, default=256, help="MCAP files open at once; "
                            "the least recently written is finished first")
             p.add_argument("--linger-ms", type=float, default=10.0, help="start writing a "

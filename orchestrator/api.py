@@ -13,11 +13,11 @@ from typing import Any
 import zenoh
 
 from bus import DexlabError, payload_of, request
+from bus.shards import Shard
 from orchestrator.driver import JobDriver
 from orchestrator.jobdb import JobRow
 from orchestrator.learners import LEARNERS
 from orchestrator.learners.base import TableLearner
-from orchestrator.shards import Shard
 from schemas.codec import decode
 from schemas.errors import Error, ErrorCode
 from schemas.jobs import (

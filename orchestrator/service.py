@@ -4,7 +4,7 @@ Zenoh wiring: one queryable on `jobs/**` (orchestrator.api), the `trials/lease` 
 workers pull batches from (orchestrator.leases), a subscriber on result batches feeding the
 job driver's inbox (orchestrator.driver), and a liveliness subscriber on the workers' tokens.
 Several processes can share the work as shards, each owning the jobs whose ids hash to it
-(orchestrator.shards) in its own SQLite file.
+(bus.shards) in its own SQLite file.
 """
 
 from __future__ import annotations
@@ -18,12 +18,12 @@ from typing import Any
 import zenoh
 
 from bus import serve, trace
+from bus.shards import Shard
 from orchestrator.api import JobsApi
 from orchestrator.driver import DriverConfig, JobDriver
 from orchestrator.jobdb import JobDB
 from orchestrator.leases import LeaseDesk
 from orchestrator.scheduler import Scheduler
-from orchestrator.shards import Shard
 from schemas.codec import WireError, decode
 from schemas.keys import Keys
 from schemas.trials import TrialOutcomes
@@ -71,7 +71,7 @@ class Orchestrator:
         k = self.keys
         self._decls = [
             self.session.liveliness().declare_token(self.keys.service(
-                "orchestrator", f"{self.shard.index}of{self.shard.count}-{uuid.uuid4().hex[:8]}")),
+                "orchestrator", f"{self.shard.name}-{uuid.uuid4().hex[:8]}")),
             serve(self.session, f"{k.prefix}/jobs/**", self.api.on_query),
             serve(self.session, k.lease, self.desk.on_query),
             self.session.declare_subscriber(k.all_trial_results, self._on_results),

@@ -42,6 +42,7 @@ from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
 from bus import BusTimeout, DexlabError, open_service_session, request, wait_for_signal
+from bus.shards import Shard
 from schemas.codec import WireError, decode
 from schemas.errors import Error, ErrorCode
 from schemas.export import json_schema
@@ -167,6 +168,8 @@ class _Segment:
     job_id: str
     number: int
     """1 for `<job>.mcap`, N for `<job>.partN.mcap`."""
+    shard: str
+    """The recorder shard that writes it (`IofN`), named in each channel's metadata."""
     dirty: bool = False
 
 
@@ -349,11 +352,15 @@ class Recorder:
     with at most `max_open` files open and none left open after `idle_s` without a message."""
 
     def __init__(self, session: zenoh.Session, data_dir: Path, keys: Keys | None = None, *,
-                 max_open: int = 256, idle_s: float = 30.0, limits: Limits | None = None) -> None:
+                 max_open: int = 256, idle_s: float = 30.0, limits: Limits | None = None,
+                 shard: Shard | None = None) -> None:
         if max_open < 1:
             raise ValueError("max_open: the recorder needs at least one open file")
         self.session = session
         self.keys = keys or Keys()
+        self.shard = shard or Shard()
+        """Which jobs this recorder writes (`--shard I/N`): the others' samples are dropped
+        before they are queued."""
         self.dir = data_dir / "records"
         self.dir.mkdir(parents=True, exist_ok=True)
         self.max_open, self.idle_s = max_open, idle_s
@@ -419,7 +426,8 @@ class Recorder:
         self._verifier.start()
         self._thread.start()
         self._decls = [
-            self.session.liveliness().declare_token(k.service("recorder", uuid.uuid4().hex[:8])),
+            self.session.liveliness().declare_token(k.service(
+                "recorder", f"{self.shard.name}-{uuid.uuid4().hex[:8]}")),
             self.session.declare_subscriber(k.all_trial_requests, self._sub("request")),
             self.session.declare_subscriber(k.all_trial_recordings, self._sub("result")),
             self.session.declare_subscriber(k.all_job_events, self._sub("event")),
@@ -436,12 +444,15 @@ class Recorder:
         self._thread.join()
 
     def _sub(self, channel: str) -> Callable[[zenoh.Sample], None]:
-        """A subscriber callback that only queues the sample: zenoh's threads never wait."""
-        put = self._inbox.put
+        """A subscriber callback that only queues the sample (of a job this shard owns): zenoh's
+        threads never wait."""
+        put, shard, skip = self._inbox.put, self.shard, self._skip
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if not put((channel, str(sample.key_expr), sample.payload.to_bytes(),
-                        time.time_ns())):
+            key = str(sample.key_expr)
+            if shard.count > 1 and not shard.owns(key[skip:].split("/", 2)[1]):
+                return
+            if not put((channel, key, sample.payload.to_bytes(), time.time_ns())):
                 self._warn.warn("dropped samples: its queue is full")
         return on_sample
 
@@ -615,7 +626,8 @@ class Recorder:
             cid = seg.channels[topic.topic] = seg.writer.register_channel(
                 topic=topic.topic, message_encoding=topic.encoding, schema_id=sid,
                 metadata={"job_id": seg.job_id, "segment": str(seg.number),
-                          "schema_version": str(RECORDING_VERSION)})
+                          "schema_version": str(RECORDING_VERSION),
+                          "recorder_shard": seg.shard})
         seg.writer.add_message(cid, log_time=log_time, data=data, publish_time=received)
 
     def _open(self, job_id: str, view: fx.JobView) -> _Segment:
@@ -639,7 +651,7 @@ class Recorder:
             raise
         view.restart()
         seg = self._segments[job_id] = _Segment(f, writer, {}, path, time.monotonic(),
-                                                job_id=job_id, number=n)
+                                                job_id=job_id, number=n, shard=self.shard.name)
         self._peak_open = max(self._peak_open, len(self._segments))
         return seg
 
@@ -708,6 +720,7 @@ def summarize(path: Path) -> dict[str, Any]:
     first = last = None
     last_event: dict[str, Any] | None = None
     job_id: str | None = None
+    shard: str | None = None
     finished = True
     with path.open("rb") as f:
         try:
@@ -724,6 +737,7 @@ def summarize(path: Path) -> dict[str, Any]:
     for _s, channel, message in messages:
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
         job_id = job_id or channel.metadata.get("job_id")
+        shard = shard or channel.metadata.get("recorder_shard")
         version = max(version, int(channel.metadata.get("schema_version", 1)))
         first = message.log_time if first is None else min(first, message.log_time)
         last = message.log_time if last is None else max(last, message.log_time)
@@ -735,7 +749,8 @@ def summarize(path: Path) -> dict[str, Any]:
             "channels": counts, "messages": sum(counts.values()),
             "duration_s": ((last - first) / 1e9) if first is not None else 0.0,
             "job_id": last_event["job_id"] if last_event else job_id,
-            "final_state": last_event["state"] if last_event else None}
+            "final_state": last_event["state"] if last_event else None,
+            "recorder_shard": shard}
 
 
 def summarize_job(paths: list[Path]) -> dict[str, Any]:
@@ -769,11 +784,12 @@ def wait_recorded(job_ids: Iterable[str], records: Path, timeout_s: float = 10.0
 
 
 def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None,
-         max_open: int = 256, linger_s: float = Limits.linger_s) -> None:
-    """Run the recorder until SIGINT/SIGTERM."""
+         max_open: int = 256, linger_s: float = Limits.linger_s,
+         shard: Shard | None = None) -> None:
+    """Run the recorder (shard `shard` of its count) until SIGINT/SIGTERM."""
     session = open_service_session(connect, config_file)
     rec = Recorder(session, data_dir, Keys(prefix), max_open=max_open,
-                   limits=Limits(linger_s=linger_s)).start()
+                   limits=Limits(linger_s=linger_s), shard=shard).start()
     try:
         wait_for_signal()
     finally:

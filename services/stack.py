@@ -39,6 +39,8 @@ class Stack:
     workers: int = 1
     prefix: str = "dexlab/v1"
     orchestrators: int = 1
+    recorders: int = 1
+    """Recorder shards, each writing the jobs whose ids hash to it (0: no recorder)."""
     router_in_process: bool = True
     config_file: Path | None = None
     configs: dict[str, Path] = field(default_factory=dict)
@@ -92,9 +94,11 @@ class Stack:
     def start_store(self) -> subprocess.Popen:
         return self._spawn("store", "store", *self._common(), "--data", str(self.data_dir))
 
-    def start_recorder(self) -> subprocess.Popen:
-        return self._spawn("recorder", "recorder", *self._common(), "--data", str(self.data_dir),
-                           *self.recorder_args)
+    def start_recorder(self, shard: int = 0) -> subprocess.Popen:
+        """Start one recorder shard ("recorder", or "recorder-I" of several)."""
+        name = "recorder" if self.recorders == 1 else f"recorder-{shard}"
+        return self._spawn(name, "recorder", *self._common(), "--data", str(self.data_dir),
+                           "--shard", f"{shard}/{self.recorders}", *self.recorder_args)
 
     def start_dashboard(self) -> subprocess.Popen:
         assert self.dashboard is not None
@@ -137,7 +141,8 @@ class Stack:
             self.start_store()
             for shard in range(self.orchestrators):
                 self.start_orchestrator(shard)
-            self.start_recorder()
+            for shard in range(self.recorders):
+                self.start_recorder(shard)
             if self.dashboard is not None:
                 self.start_dashboard()
             for _ in range(self.workers):
@@ -151,6 +156,7 @@ class Stack:
     def wait_ready(self, timeout: float = 60.0, workers: int | None = None) -> None:
         """Block until orchestrator and store answer and `workers` workers hold tokens."""
         want = self.workers if workers is None else workers
+        recorders = sum(n.startswith("recorder") for n in self.procs)  # those started
         deadline = time.monotonic() + timeout
         with self._client_session(deadline) as s:
             while True:
@@ -168,7 +174,7 @@ class Stack:
                                                      timeout=1.0))
                     if sum(r.ok is not None for r in alive) >= want and sum(
                             r.ok is not None for r in shards) >= self.orchestrators and (
-                            "recorder" not in self.procs or any(r.ok for r in recorder)) and (
+                            sum(r.ok is not None for r in recorder) >= recorders) and (
                             "dashboard" not in self.procs or self._dashboard_answers()):
                         return
                 except (BusTimeout, DexlabError):

@@ -16,10 +16,10 @@ from pathlib import Path
 import pytest
 
 from bus import open_session, request
+from bus.shards import Shard
 from client import Client, DexlabError
 from orchestrator.driver import DriverConfig
 from orchestrator.service import Orchestrator, OrchestratorConfig
-from orchestrator.shards import Shard
 from schemas.codec import encode
 from schemas.errors import ErrorCode
 from schemas.keys import Keys

@@ -27,6 +27,10 @@ def test_compose_file_describes_the_stack():
     assert [c[c.index("--shard") + 1] for c in shards] == ["0/${DEXLAB_SHARDS:-1}",
                                                           "1/${DEXLAB_SHARDS:-2}"]
     assert services["orchestrator-1"]["profiles"] == ["sharded"]
+    recorders = [services["recorder"]["command"], services["recorder-1"]["command"]]
+    assert [c[c.index("--shard") + 1] for c in recorders] == ["0/${DEXLAB_RECORDERS:-1}",
+                                                             "1/${DEXLAB_RECORDERS:-2}"]
+    assert services["recorder-1"]["profiles"] == ["sharded"]
 
 
 @pytest.mark.skipif(shutil.which("docker-compose") is None,

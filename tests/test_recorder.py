@@ -17,6 +17,7 @@ from mcap.reader import make_reader
 
 from bench.bench_recorder import StandInOrchestrator, es_batch, event, forge
 from bus import open_session
+from bus.shards import Shard
 from client import Client
 from dexlab.cli import main as cli
 from schemas.codec import encode
@@ -301,3 +302,22 @@ def test_three_real_jobs_through_two_open_files_record_every_trial_and_event(sta
         assert {e.job_id for e in events} == {job.id}
         assert sorted(e.seq for e in events) == sorted(seen[job.id])
         assert max(events, key=lambda e: e.seq).type == "done"
+
+
+def test_two_recorder_shards_each_write_only_the_jobs_they_own(stack_factory):
+    st = stack_factory(workers=1, recorders=2)
+    records = st.data_dir / "records"
+    with Client(connect=st.endpoint, prefix=st.prefix) as dx:
+        jobs = [dx.submit(NullJob(trials=30, width=8, name=f"n{i}")) for i in range(3)]
+        while len({Shard.of(j.id, 2) for j in jobs}) < 2:  # make sure both shards own jobs
+            jobs.append(dx.submit(NullJob(trials=30, width=8)))
+        assert all(job.wait(timeout=120).state == JobState.DONE for job in jobs)
+        wait_until(lambda: all(summarize_job(segments(j.id, records))["finished"]
+                               and summarize_job(segments(j.id, records))["final_state"]
+                               == "done" for j in jobs), "every job's record ended", 60)
+    for job in jobs:
+        summary = summarize_job(segments(job.id, records))
+        assert summary["segments"] == 1  # the other shard started no file of its own
+        assert summary["files"][0]["recorder_shard"] == Shard(Shard.of(job.id, 2), 2).name
+        results = recorded(segments(job.id, records))["/trials/result"]
+        assert len({m["trial_id"] for m in results}) == 30

@@ -1,8 +1,10 @@
-"""Which orchestrator shard owns which job: a stable hash of the job id, modulo the shard count.
+"""Which shard of a service owns which job: a stable hash of the job id, modulo the shard count.
 
-Every shard of a deployment is started with the same count (`--shard I/N`) and keeps its own
-SQLite file; a job lives its whole life on the shard its id hashes to. Keep N fixed for a data
-directory: a job's shard follows from its id, so changing N strands jobs on the wrong shard.
+Orchestrators and recorders shard by job. Every orchestrator shard of a deployment is started
+with the same count (`--shard I/N`) and keeps its own SQLite file; a job lives its whole life
+on the shard its id hashes to. Keep N fixed for a data directory: a job's shard follows from
+its id, so changing N strands jobs on the wrong shard. Recorder shards (their own count) each
+write the recordings of the jobs they own, so no two write one job's file.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Shard:
-    """This orchestrator's place among `count` shards."""
+    """This process's place among `count` shards of its service."""
 
     index: int = 0
     count: int = 1
@@ -55,6 +57,11 @@ class Shard:
 
     @property
     def db_name(self) -> str:
-        """This shard's SQLite file name in the data directory."""
+        """This orchestrator shard's SQLite file name in the data directory."""
         return "orchestrator.sqlite" if self.count == 1 else (
             f"orchestrator-{self.index}of{self.count}.sqlite")
+
+    @property
+    def name(self) -> str:
+        """`IofN`, as liveliness tokens and recordings name the shard."""
+        return f"{self.index}of{self.count}"
