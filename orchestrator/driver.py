@@ -59,6 +59,9 @@ class DriverConfig:
     store_timeout_s: float = 5.0
     tick_s: float = 0.05
     retry_s: float = 1.0  # wait this long after a failed commit before writing again
+    progress_s: float = 0.1
+    """The most often a job's progress event is published: one due sooner is held, replaced by
+    any later one, and published on a tick or before the job's next other event."""
 
 
 @dataclass
@@ -75,6 +78,8 @@ class ActiveJob:
     consecutive_failures: int = 0
     finishing: bool = False
     parts_synced: bool = False  # the stored checkpoint parts match the learner's last write
+    held_event: JobEvent | None = None  # a progress event waiting for its turn
+    progress_at: float = 0.0  # when its last progress event was published (monotonic)
 
 
 class JobDriver:
@@ -438,11 +443,28 @@ class JobDriver:
     def _event(self, job: ActiveJob, kind: str, state: JobState,
                progress: Progress | None = None, message: str = "",
                data: dict[str, Any] | None = None) -> None:
+        """Publish one of the job's events with the next change; a progress event less than
+        `progress_s` after the last is held instead (its seq is skipped if a later one
+        replaces it), so a job of fast trials does not flood its subscribers."""
         job.event_seq += 1
         event = JobEvent(job_id=job.row_id, seq=job.event_seq, type=kind, state=state,
                          progress=progress or Progress(), message=message, time=time.time(),
                          data=data)
+        now = time.monotonic()
+        if kind == "progress" and now - job.progress_at < self.cfg.progress_s:
+            job.held_event = event
+            return
+        if kind == "progress":  # it replaces the one held
+            job.held_event, job.progress_at = None, now
+        else:  # a held progress goes before the event that follows it
+            self._release(job, now)
         self._outgoing.append((self.keys.job_events(job.row_id), encode(event)))
+
+    def _release(self, job: ActiveJob, now: float) -> None:
+        """Publish the job's held progress event with the next change, if it has one."""
+        if job.held_event is not None:
+            self._outgoing.append((self.keys.job_events(job.row_id), encode(job.held_event)))
+            job.held_event, job.progress_at = None, now
 
     def _flush(self) -> None:
         """Serve parked workers again (results just counted lowered what they hold, so their
@@ -467,8 +489,9 @@ class JobDriver:
 
     # background -------------------------------------------------------------------------
     def _tick(self, now: float) -> None:
-        """Re-issue expired and dead workers' leases, fail trials out of attempts, finish
-        jobs whose primitives are all stored, and record leases granted while idle."""
+        """Publish held progress events that are due, re-issue expired and dead workers'
+        leases, fail trials out of attempts, finish jobs whose primitives are all stored, and
+        record leases granted while idle."""
         with self._cond:
             gone = [w for w, t in self._dead_since.items() if now - t >= self.cfg.worker_grace_s]
             for w in gone:
@@ -479,6 +502,10 @@ class JobDriver:
         for w in gone:
             lost += self.sched.release_worker(w)
         with self.lock:
+            clock = time.monotonic()
+            for job in self.active.values():
+                if job.held_event is not None and clock - job.progress_at >= self.cfg.progress_s:
+                    self._release(job, clock)
             if now < self._retry_at:  # the database refused a write a moment ago
                 self._flush()  # (lost leases are queued again; attempts are checked later)
                 return

@@ -22,6 +22,7 @@ from orchestrator.driver import DriverConfig
 from orchestrator.service import Orchestrator, OrchestratorConfig
 from schemas.codec import encode
 from schemas.errors import ErrorCode
+from schemas.jobs import JobEvent
 from schemas.keys import Keys
 from schemas.null import NullJob, NullTrialResult
 from schemas.trials import Lease, LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
@@ -251,6 +252,30 @@ def test_many_quick_trials_through_real_workers_are_each_counted_once(stack_fact
             assert status.state == "done", status.error
             assert (status.trials_done, status.trials_failed) == (1485, 15)
             assert counted(st.data_dir, job.id) == {"done": 1485, "failed": 15}
+
+
+def test_progress_events_of_a_fast_job_are_held_to_one_per_interval(stack_factory):
+    st = stack_factory(workers=2)
+    events: list[JobEvent] = []
+    with open_session(st.endpoint) as session, Client(connect=st.endpoint,
+                                                      prefix=st.prefix) as dx:
+        sub = session.declare_subscriber(
+            st.keys.all_job_events,
+            lambda s: events.append(JobEvent.model_validate_json(s.payload.to_bytes())))
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        job = dx.submit(NullJob(trials=3000, width=64))
+        assert job.wait(timeout=120).state == "done"
+        until(lambda: events and events[-1].type == "done", 10, "the done event never came")
+        elapsed = time.monotonic() - t0
+        sub.undeclare()
+    seqs = [e.seq for e in events]
+    assert seqs == sorted(set(seqs))  # in order, none twice
+    progress = [e for e in events if e.type == "progress"]
+    assert len(progress) <= elapsed / DriverConfig.progress_s + 3
+    assert seqs[-1] > len(events)  # some were held and replaced by later ones
+    assert [e.progress.done for e in progress] == sorted(e.progress.done for e in progress)
+    assert events[-1].progress.done == events[-1].progress.total == 3000
 
 
 def test_two_shards_one_worker_and_three_jobs(stack_factory):
