@@ -2,7 +2,7 @@
 does to it.
 
     .venv/bin/python bench/bench_round_trip.py [--generations 150] [--repeats 3]
-        [--linger-ms 10 0] [--anatomy]
+        [--linger-ms 200 10] [--anatomy]
 
 For each repeat and each recorder linger (`dexlab recorder --linger-ms`), starts a stack of
 processes with one worker and tracing on (`bus.trace`: every process marks the steps of each
@@ -90,7 +90,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--generations", type=int, default=150)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--linger-ms", type=float, nargs="+", default=[10.0, 0.0])
+    ap.add_argument("--linger-ms", type=float, nargs="+", default=[200.0, 10.0])
     ap.add_argument("--port", type=int, default=7870)
     ap.add_argument("--anatomy", action="store_true", help="print each step's median too")
     args = ap.parse_args()

@@ -514,7 +514,7 @@ def parser() -> argparse.ArgumentParser:
                                 "whose ids hash to it")
             p.add_argument("--max-open", type=int, default=256, help="MCAP files open at once; "
                            "the least recently written is finished first")
-            p.add_argument("--linger-ms", type=float, default=10.0, help="start writing a "
+            p.add_argument("--linger-ms", type=float, default=200.0, help="start writing a "
                            "burst of messages this long after its first (0: at once)")
     p = sub.add_parser("dashboard", help="serve the live web dashboard of a deployment")
     _connect_args(p, data=True)

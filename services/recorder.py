@@ -101,11 +101,13 @@ class Limits:
     """Wait before the second question; it doubles for each further one."""
     flush_s: float = 1.0
     """Every open file's chunk in progress is written out this often (the crash-loss window)."""
-    linger_s: float = 0.01
+    linger_s: float = 0.2
     """The writer starts on what arrived this long after the first sample of a burst. A job's
     messages come at its generation's end, just when the orchestrator and the worker pass the
     next leases through the router; work started then slowed that round trip by a fifth on 2
-    cores (BENCHMARKS.md), work started 10 ms later overlaps the next trials instead."""
+    cores (BENCHMARKS.md), work started later overlaps the next trials instead. 200 ms gathers
+    several generations into one burst: the writer wakes cold each time, and a real ES trial
+    cost it about a third less CPU than with 10 ms, with no longer a round trip."""
     views: int = 1024
     """Jobs whose time base and scenes are kept (the latest written); a job forgotten and seen
     again starts its clock anew."""
@@ -488,8 +490,8 @@ class Recorder:
             self._close(job_id)
 
     def _ingest(self, channel: str, key: str, payload: bytes, log_time: int) -> None:
-        """Validate one sample and write it, hold it until its job is confirmed, or drop it."""
-        self._processed += 1
+        """Validate one sample and write it, hold it until its job is confirmed, or drop it;
+        counted as processed once that is done (its other counters already tell what)."""
         try:
             job_id = key[self._skip:].split("/", 2)[1]
             if job_id in self._closed or job_id in self._unknown:
@@ -505,6 +507,8 @@ class Recorder:
             self._warn.warn("dropped malformed samples", f"; the last on {key[:200]}: {exc}")
         except Exception:  # a full disk or a bug must not stop the recording of other jobs
             self._failed(f"a sample on {key[:200]}")
+        finally:
+            self._processed += 1
 
     def _failed(self, what: str) -> None:
         """Log an unexpected failure with its traceback, throttled like the rest."""

@@ -99,7 +99,10 @@ def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_fact
             assert row[1] == "done" and row[2] >= 2  # re-issued, then counted ...
             assert mark not in row[3]  # ... from the other worker, not the late one
         assert_counted_once(st, dx, job.id)
-        record = summarize(st.data_dir / "records" / f"{job.id}.mcap")
+        path = st.data_dir / "records" / f"{job.id}.mcap"
+        until(lambda: path.exists() and summarize(path)["finished"], 20,
+              "the job's recording was never finished")
+        record = summarize(path)
         assert record["channels"]["/trials/result"] > status.trials_done + status.trials_failed
 
 

@@ -52,7 +52,8 @@ def assert_counted_once(st, dx: Client, job_id: str) -> None:
         return summarize_job(segments(job_id, records))
 
     deadline = time.monotonic() + 10
-    while not recording()["finished"] and time.monotonic() < deadline:
+    while not (recording()["finished"] and recording()["final_state"]) and (
+            time.monotonic() < deadline):
         time.sleep(0.1)
     summary = recording()
     assert summary["channels"]["/trials/request"] == len(rows)

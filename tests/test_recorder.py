@@ -159,7 +159,8 @@ def test_malformed_payloads_on_every_key_are_dropped_and_recording_goes_on(recor
     put(bus[1], KEYS.trial_recordings(REAL), encode(outcomes))
     send_event(bus[1], REAL, 3, JobState.DONE)
     paths = [tmp_path / "records" / f"{REAL}.mcap"]
-    wait_until(lambda: summarize_job(paths)["finished"], "the job's file was finished")
+    wait_until(lambda: paths[0].exists() and summarize_job(paths)["finished"],
+               "the job's file was finished")
     messages = recorded(paths)
     assert [m["trial_id"] for m in messages["/trials/request"]] == [
         t.trial_id for t in issued.trials]
