@@ -86,7 +86,9 @@ def test_generation_0_is_the_plain_reproduction(short_dmp: Primitive) -> None:
                                      {short_dmp.id: short_dmp})
     plain = DmpReproduceLearner.create(DmpReproduceJob(dmp_id=short_dmp.id, **conditions),
                                        {short_dmp.id: short_dmp})
-    assert [a.request for a in refine.ask()] == [a.request for a in plain.ask()]
+    asks = refine.ask()
+    assert [a.request for a in asks] == [a.request for a in plain.ask()]
+    assert {a.group for a in asks} == {"batch"}  # one group: the learner waits on all of it
 
 
 def test_a_refinement_lowers_the_cost_on_a_fixed_seed(short_dmp: Primitive) -> None:

@@ -121,6 +121,11 @@ def test_table_asks_all_entries_together_and_emits_each_when_it_finishes() -> No
     learner = EsTableLearner.create(table_job(seed=3), {})
     first = learner.ask()
     assert len(first) == 4 * 3 and len({a.key for a in first}) == 12
+    by_group: dict[str | None, int] = {}
+    for a in first:  # each entry's generation is one group, named after the entry
+        assert a.group is not None and a.key.startswith(a.group + "-")
+        by_group[a.group] = by_group.get(a.group, 0) + 1
+    assert sorted(by_group.values()) == [3, 3, 3, 3]
     assert {a.request.scene.object.name for a in first} == {"box", "big"}
     emitted: list[tuple[int, str]] = []
     pending = first

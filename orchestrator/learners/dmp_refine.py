@@ -139,7 +139,8 @@ class DmpRefineLearner:
             if outcome is None and not batch["pending"][slot]:
                 batch["attempts"][slot] += 1
                 batch["pending"][slot] = True
-                asks.append(Ask(key=self._key(slot), request=self._request(slot)))
+                asks.append(Ask(key=self._key(slot), request=self._request(slot),
+                                group="batch"))  # the learner waits on the whole batch
         return asks
 
     def tell(self, key: str, result: TrialResult | None, error: str | None = None) -> None:
