@@ -107,7 +107,7 @@ class Limits:
     next leases through the router; work started then slowed that round trip by a fifth on 2
     cores (BENCHMARKS.md), work started later overlaps the next trials instead. 200 ms gathers
     several generations into one burst: the writer wakes cold each time, and a real ES trial
-    cost it about a third less CPU than with 10 ms, with no longer a round trip."""
+    cost it 10-35% less CPU than with 10 ms (BENCHMARKS.md), with no longer a round trip."""
     views: int = 1024
     """Jobs whose time base and scenes are kept (the latest written); a job forgotten and seen
     again starts its clock anew."""
