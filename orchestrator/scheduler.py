@@ -71,11 +71,7 @@ class _JobQueue:
         """Forget an open trial (concluded or closed); None if it was not open."""
         trial = self.trials.pop(trial_id, None)
         if trial is not None and trial.group is not None:
-            left = self.groups[trial.group] - 1
-            if left:
-                self.groups[trial.group] = left
-            else:
-                del self.groups[trial.group]
+            _count_down(self.groups, trial.group)
         return trial
 
 
@@ -217,11 +213,7 @@ class Scheduler:
     def _drop_lease(self, key: TrialKey) -> LeaseInfo | None:
         info = self._leases.pop(key, None)
         if info is not None:
-            left = self._held[info.worker_id] - 1
-            if left:
-                self._held[info.worker_id] = left
-            else:
-                del self._held[info.worker_id]
+            _count_down(self._held, info.worker_id)
         return info
 
     def _requeue(self, key: TrialKey) -> int:
@@ -310,3 +302,12 @@ def _spread(workers: int, groups: int) -> int:
     if groups == 0:
         return 1
     return max(1, min(workers, -(-2 * workers // groups)))
+
+
+def _count_down(counts: dict[str, int], key: str) -> None:
+    """One fewer of `key` in `counts`, which holds no zeros."""
+    left = counts[key] - 1
+    if left:
+        counts[key] = left
+    else:
+        del counts[key]
