@@ -160,7 +160,8 @@ class JobDriver:
         pending = self.db.trials(row.id, state="pending")
         self.sched.add_job(row.id, spec.lease_s)
         self.sched.add(row.id, [(t.trial_id, t.kind, t.request) for t in pending],
-                       attempts={t.trial_id: t.attempts for t in pending})
+                       attempts={t.trial_id: t.attempts for t in pending},
+                       groups={t.trial_id: t.group for t in pending if t.group is not None})
         self.active[row.id] = job
         job.finishing = learner.done
         return True
@@ -347,7 +348,7 @@ class JobDriver:
         budget = job.spec.trial_step_budget
         new: list[tuple[str, str, str]] = []
         groups: dict[str, str] = {}
-        rows: list[tuple[str, str, str, str, int]] = []
+        rows: list[tuple[str, str, str, str, int, str | None]] = []
         issued: list[str] = []
         for ask in asks:
             job.seq += 1
@@ -358,7 +359,7 @@ class JobDriver:
             new.append((ask.key, req.kind, body))
             if ask.group is not None:
                 groups[ask.key] = ask.group
-            rows.append((job.row_id, ask.key, req.kind, body, job.seq))
+            rows.append((job.row_id, ask.key, req.kind, body, job.seq, ask.group))
             issued.append(f'{{"trial_id":{json.dumps(ask.key)},"seq":{job.seq},'
                           f'"request":{body}}}')
         if rows:

@@ -29,7 +29,7 @@ CREATE INDEX IF NOT EXISTS jobs_state ON jobs(state);
 CREATE TABLE IF NOT EXISTS trials (
     job_id TEXT NOT NULL, trial_id TEXT NOT NULL, kind TEXT NOT NULL, request TEXT NOT NULL,
     state TEXT NOT NULL, attempts INTEGER NOT NULL DEFAULT 0, worker_id TEXT, error TEXT,
-    seq INTEGER NOT NULL, PRIMARY KEY (job_id, trial_id));
+    seq INTEGER NOT NULL, grp TEXT, PRIMARY KEY (job_id, trial_id));
 CREATE INDEX IF NOT EXISTS trials_pending ON trials(job_id, state);
 CREATE TABLE IF NOT EXISTS outbox (
     id TEXT PRIMARY KEY, job_id TEXT NOT NULL, payload TEXT NOT NULL);
@@ -77,6 +77,8 @@ class TrialRow:
     worker_id: str | None
     error: str | None
     seq: int
+    group: str | None = None
+    """The learner's group (`Ask.group`), so a resumed job's trials are leased as asked."""
 
 
 class JobDB:
@@ -91,6 +93,8 @@ class JobDB:
         columns = {r[1] for r in self._conn.execute("PRAGMA table_info(jobs)")}
         if "checkpoint_version" not in columns:  # a file of data version 1 or older
             self._conn.execute("ALTER TABLE jobs ADD COLUMN checkpoint_version INTEGER")
+        if "grp" not in {r[1] for r in self._conn.execute("PRAGMA table_info(trials)")}:
+            self._conn.execute("ALTER TABLE trials ADD COLUMN grp TEXT")  # before groups
         self._lock = threading.RLock()
         self._after_commit: list[Callable[[], None]] = []
 
@@ -198,10 +202,10 @@ class JobDB:
 
     # trials -----------------------------------------------------------------------------
     def insert_trials(self, c: sqlite3.Connection,
-                      rows: list[tuple[str, str, str, str, int]]) -> None:
-        """New pending trials: `(job_id, trial_id, kind, request JSON, seq)` each."""
-        c.executemany("INSERT INTO trials (job_id, trial_id, kind, request, state, seq) "
-                      "VALUES (?,?,?,?,'pending',?)", rows)
+                      rows: list[tuple[str, str, str, str, int, str | None]]) -> None:
+        """New pending trials: `(job_id, trial_id, kind, request JSON, seq, group)` each."""
+        c.executemany("INSERT INTO trials (job_id, trial_id, kind, request, state, seq, grp) "
+                      "VALUES (?,?,?,?,'pending',?,?)", rows)
 
     def conclude_trials(self, c: sqlite3.Connection,
                         rows: list[tuple[str, str | None, str | None, str, str]]) -> None:

@@ -195,9 +195,10 @@ def test_a_trial_that_loses_every_lease_fails_with_the_reason_and_the_job_goes_o
 def test_results_the_orchestrator_never_committed_are_simply_rerun(tmp_path, endpoint):
     st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/batch")
     with st, Client(connect=st.endpoint, prefix=st.prefix) as dx:
-        job = dx.submit(NullJob(trials=5, width=5))
+        job = dx.submit(NullJob(trials=6, width=6, group=3))
         w = PlayedWorker(st.endpoint, st.keys, "w1")
-        first = w.lease(5)
+        first = w.lease(6)
+        assert [le.group for le in first] == ["g0"] * 3 + ["g1"] * 3
         time.sleep(0.3)  # the orchestrator records the lease attempts on its next tick
         st.kill("orchestrator", signal.SIGSTOP)
         w.put([w.outcome(le) for le in first])  # arrives, never committed
@@ -206,15 +207,17 @@ def test_results_the_orchestrator_never_committed_are_simply_rerun(tmp_path, end
         st.start_orchestrator()
         st.wait_ready(timeout=60, workers=0)
         again: list[Lease] = []
-        until(lambda: again.extend(w.lease(5)) or len(again) == 5, 20,
+        until(lambda: again.extend(w.lease(6)) or len(again) == 6, 20,
               "the resumed orchestrator did not re-issue the uncommitted trials")
         assert {le.trial_id for le in again} == {le.trial_id for le in first}
         assert all(le.attempt == 2 for le in again)
+        assert {(le.trial_id, le.group) for le in again} == {  # groups are stored too
+            (le.trial_id, le.group) for le in first}
         w.put([w.outcome(le) for le in first])  # the first attempt's results: stale now
         w.put([w.outcome(le) for le in again])
         status = job.wait(timeout=30)
-        assert status.state == "done" and status.trials_done == 5
-        assert counted(st.data_dir, job.id) == {"done": 5}
+        assert status.state == "done" and status.trials_done == 6
+        assert counted(st.data_dir, job.id) == {"done": 6}
         w.die()
 
 

@@ -139,6 +139,8 @@ def test_the_job_database_of_release_1_opens_with_unrecorded_versions(tmp_path: 
     state = db.checkpoint(table)
     assert unversioned_version("es_table", state) == 1
     assert all("history" in p and "log" not in p for p in state["parts"])
+    pending = db.trials(table.id, state="pending")  # its trials gained a group column, empty
+    assert pending and all(t.group is None for t in pending)
     db.close()
 
 
