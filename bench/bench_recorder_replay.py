@@ -69,19 +69,17 @@ def replay(session: zenoh.Session, job_id: str, status: JobStatus, samples: list
            profile: cProfile.Profile | None = None) -> float:
     """Process CPU seconds one in-process recorder spends writing `samples`."""
     with tempfile.TemporaryDirectory() as d:
-        rec = Recorder(session, Path(d), Keys())
-        rec._known.add(job_id)  # as if the orchestrator had confirmed the job
-        rec._view(job_id).status = status
+        rec = Recorder(session, Path(d), Keys())  # never started: this thread writes
+        rec.confirm(job_id, status)
         t0 = time.process_time()
         if profile is not None:
             profile.enable()
         for sample in samples:
-            rec._ingest(*sample)
+            rec.ingest(*sample)
         if profile is not None:
             profile.disable()
         cpu = time.process_time() - t0
-        for open_job in list(rec._segments):
-            rec._close(open_job)
+        rec.finish()
         return cpu
 
 

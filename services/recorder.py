@@ -476,7 +476,7 @@ class Recorder:
             while self._verdicts:
                 self._settle(*self._verdicts.popleft())
             for sample in samples:
-                self._ingest(*sample)
+                self.ingest(*sample)
             if stopping and not samples:
                 break
             now = time.monotonic()
@@ -486,10 +486,20 @@ class Recorder:
         if self._held:
             log.info("recorder stopped while asking about %d job ids; their %d bytes are dropped",
                      len(self._held), self._held_bytes)
+        self.finish()
+
+    # replaying captured samples, without the bus or the threads ---------------------------
+    def confirm(self, job_id: str, status: JobStatus | None) -> None:
+        """Take `job_id` as announced, with its status, as the orchestrator's answer would
+        (a replay of captured samples; the writer thread does this for a started recorder)."""
+        self._settle(job_id, Verdict.KNOWN, status)
+
+    def finish(self) -> None:
+        """Finish every open file (a replay's end; `stop` does it for a started recorder)."""
         for job_id in list(self._segments):
             self._close(job_id)
 
-    def _ingest(self, channel: str, key: str, payload: bytes, log_time: int) -> None:
+    def ingest(self, channel: str, key: str, payload: bytes, log_time: int) -> None:
         """Validate one sample and write it, hold it until its job is confirmed, or drop it;
         counted as processed once that is done (its other counters already tell what)."""
         try:

@@ -322,3 +322,22 @@ def test_two_recorder_shards_each_write_only_the_jobs_they_own(stack_factory):
         assert summary["files"][0]["recorder_shard"] == Shard(Shard.of(job.id, 2), 2).name
         results = recorded(segments(job.id, records))["/trials/result"]
         assert len({m["trial_id"] for m in results}) == 30
+
+
+def test_captured_samples_replay_into_a_recorder_that_was_never_started(bus, tmp_path):
+    rec = Recorder(bus[0], tmp_path, KEYS)  # no threads: this test's thread writes
+    issued, outcomes = es_batch(REAL, 0, 3, random.Random(0))
+    rec.confirm(REAL, None)
+    for channel, key, body in [
+            ("request", KEYS.trial_requests(REAL), encode(issued)),
+            ("result", KEYS.trial_recordings(REAL), encode(outcomes)),
+            ("event", KEYS.job_events(REAL), encode(event(REAL, 1, "done", JobState.DONE)))]:
+        rec.ingest(channel, key, body, time.time_ns())
+    rec.ingest("event", KEYS.job_events("j-forged00001"),
+               encode(event("j-forged00001", 1, "done", JobState.DONE)), time.time_ns())
+    rec.finish()
+    summary = summarize_job(segments(REAL, tmp_path / "records"))
+    assert summary["finished"] and summary["final_state"] == "done"
+    assert summary["channels"]["/trials/request"] == summary["channels"]["/trials/result"] == 3
+    assert rec.stats.processed == 4 and rec.sizes()["verifying"] == 1  # the forged id is held
+    assert os.listdir(tmp_path / "records") == [f"{REAL}.mcap"]
