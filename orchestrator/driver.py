@@ -347,7 +347,6 @@ class JobDriver:
             return
         budget = job.spec.trial_step_budget
         new: list[tuple[str, str, str]] = []
-        groups: dict[str, str] = {}
         rows: list[tuple[str, str, str, str, int, str | None]] = []
         issued: list[str] = []
         for ask in asks:
@@ -357,14 +356,13 @@ class JobDriver:
                 req = req.model_copy(update={"step_budget": budget})
             body = req.model_dump_json()
             new.append((ask.key, req.kind, body))
-            if ask.group is not None:
-                groups[ask.key] = ask.group
             rows.append((job.row_id, ask.key, req.kind, body, job.seq, ask.group))
             issued.append(f'{{"trial_id":{json.dumps(ask.key)},"seq":{job.seq},'
                           f'"request":{body}}}')
         if rows:
             trace.mark("orchestrator.asked")
-            self.sched.add(job.row_id, new, groups=groups)
+            self.sched.add(job.row_id, new,
+                           groups={a.key: a.group for a in asks if a.group is not None})
             self.wake_leases()
             self.db.insert_trials(c, rows)
             self._outgoing.append((self.keys.trial_requests(job.row_id), (

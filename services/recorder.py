@@ -388,7 +388,6 @@ class Recorder:
         self._peak_open = 0
         self._processed = self._malformed = self._unannounced = self._written = 0
         self._warn = _Throttled()
-        self._skip = len(self.keys.prefix) + 1
         self._apis = {Keys.last(self.keys.submit), Keys.last(self.keys.jobs_list)}
         """`jobs/{id}` names another API for these ids: they are never asked about."""
         self._stopping = threading.Event()
@@ -448,11 +447,11 @@ class Recorder:
     def _sub(self, channel: str) -> Callable[[zenoh.Sample], None]:
         """A subscriber callback that only queues the sample (of a job this shard owns): zenoh's
         threads never wait."""
-        put, shard, skip = self._inbox.put, self.shard, self._skip
+        put, shard = self._inbox.put, self.shard
 
         def on_sample(sample: zenoh.Sample) -> None:
             key = str(sample.key_expr)
-            if shard.count > 1 and not shard.owns(key[skip:].split("/", 2)[1]):
+            if shard.count > 1 and not shard.owns(Keys.last(key, 2)):
                 return
             if not put((channel, key, sample.payload.to_bytes(), time.time_ns())):
                 self._warn.warn("dropped samples: its queue is full")
@@ -503,7 +502,7 @@ class Recorder:
         """Validate one sample and write it, hold it until its job is confirmed, or drop it;
         counted as processed once that is done (its other counters already tell what)."""
         try:
-            job_id = key[self._skip:].split("/", 2)[1]
+            job_id = Keys.last(key, 2)  # trials/{job}/..., jobs/{job}/events
             if job_id in self._closed or job_id in self._unknown:
                 self._unannounced += 1
                 return
