@@ -63,8 +63,14 @@ def drive(job: EsTableJob, generations: int) -> tuple[EsTableLearner, list[Ask]]
 
 def time_checkpoints(learner: EsTableLearner, pending: list[Ask], trials: int, parted: bool,
                      db: JobDB) -> tuple[float, float]:
-    """(median ms, mean KB of JSON) of the checkpoint write after each of `trials` tells."""
-    learner.checkpoint(full=True)
+    """(median ms, mean KB of JSON) of the checkpoint write after each of `trials` tells; the
+    file first holds the whole checkpoint so far, logs included, as the driver's first write
+    leaves it."""
+    head, parts, logs = learner.checkpoint(full=True)
+    with db.transaction() as c:
+        db.put_parts(c, "job", parts)
+        db.append_logs(c, "job", logs, full=True)
+        db.update_job(c, "job", checkpoint=head)
     times, sizes = [], []
     while len(times) < trials:
         for a in pending:

@@ -171,12 +171,13 @@ class JobDB:
                     full: bool) -> None:
         """Append values to parts' logs (their histories, one row a value, so a part's row
         keeps a constant size); `full` replaces every log of the job."""
+        base: dict[int, int] = {}
         if full:
             c.execute("DELETE FROM checkpoint_logs WHERE job_id=?", (job_id,))
-            base: dict[int, int] = {}
-        else:
-            base = dict(c.execute("SELECT idx, COALESCE(MAX(pos) + 1, 0) FROM checkpoint_logs "
-                                  "WHERE job_id=? GROUP BY idx", (job_id,)).fetchall())
+        else:  # one indexed MAX per part that grew: a GROUP BY over the job read every value
+            base = {i: c.execute("SELECT COALESCE(MAX(pos) + 1, 0) FROM checkpoint_logs "
+                                 "WHERE job_id=? AND idx=?", (job_id, i)).fetchone()[0]
+                    for i, values in logs.items() if values}
         c.executemany("INSERT INTO checkpoint_logs (job_id, idx, pos, value) VALUES (?,?,?,?)",
                       [(job_id, i, base.get(i, 0) + k, json.dumps(v))
                        for i, values in logs.items() for k, v in enumerate(values)])

@@ -41,6 +41,21 @@ def test_logs_append_per_part_and_a_full_write_replaces_them(db: JobDB) -> None:
     assert db.checkpoint(db.job("j1"))["parts"] == [{"n": 0}, {"n": 1, "log": [5.0]}]
 
 
+def test_a_part_log_appends_after_its_own_last_value_not_another_jobs(db: JobDB) -> None:
+    with db.transaction() as c:
+        db.insert_job(c, "j2", "es_table", "t", {"kind": "es_table"}, "running")
+        db.put_parts(c, "j1", {0: {"n": 0}})
+        db.put_parts(c, "j2", {0: {"n": 0}})
+        db.append_logs(c, "j1", {0: [1.0, 2.0, 3.0]}, full=True)
+    for value in (7.0, 8.0):  # j2's part 0 grows from its own end while j1's holds three
+        with db.transaction() as c:
+            db.append_logs(c, "j2", {0: [value], 5: []}, full=False)
+    with db.transaction() as c:
+        db.append_logs(c, "j1", {0: [4.0]}, full=False)
+    assert db.checkpoint(db.job("j1"))["parts"] == [{"n": 0, "log": [1.0, 2.0, 3.0, 4.0]}]
+    assert db.checkpoint(db.job("j2"))["parts"] == [{"n": 0, "log": [7.0, 8.0]}]
+
+
 def test_a_learner_without_parts_keeps_its_row_state(db: JobDB) -> None:
     with db.transaction() as c:
         db.update_job(c, "j1", checkpoint={"whole": [1, 2]})
