@@ -1,7 +1,7 @@
 """Platform benchmarks (issue 2, item 11): the bus's cost per trial, 1 vs 2 workers, store lookups.
 
     .venv/bin/python bench/bench_platform.py [--generations 100] [--repeats 5] [--lookups 2000]
-        [--only bus scale lookup]
+        [--only bus scale lookup] [--warm off neighbours]
 
 Prints medians and ratios measured in this one run (the machines are shared and noisy, and
 their speed drifts by 1.5x within minutes here): each comparison runs its two sides in
@@ -35,6 +35,7 @@ from schemas.es import (
     EsTrialRequest,
     ObjectSpec,
     OptimizerSpec,
+    WarmStart,
 )
 from schemas.store import Primitive, Provenance, PutReply
 from services.stack import Stack
@@ -58,12 +59,15 @@ def _primitive_job(generations: int) -> EsPrimitiveJob:
                           optimizer=OptimizerSpec(max_generations=generations, threshold=-1e-9))
 
 
-def _table_job(generations: int) -> EsTableJob:
-    """2 objects x 2 goals of `generations` generations: 12 trials a round, 4 independent."""
+def _table_job(generations: int, warm: str) -> EsTableJob:
+    """2 objects x 2 goals of `generations` generations. Warm starts `off`: 4 independent
+    entries, 12 trials a round (the job issue 9's 2-worker target was set on). `neighbours`
+    (es_table's default since warm starts came): the second object's entries wait for the
+    first's, so only 2 entries run at a time, each a chain of 3-trial generations."""
     prim = _primitive_job(generations)
     return EsTableJob(objects=[ObjectSpec(), ObjectSpec(size_mm=(60, 50, 40))],
                       goals=[prim.goal, EsGoal(pose=(0, 25, 0, 0, 0, 0))],
-                      optimizer=prim.optimizer)
+                      optimizer=prim.optimizer, warm_start=WarmStart(mode=warm))
 
 
 def _wall_per_trial(dx: Client, spec: EsPrimitiveJob | EsTableJob) -> tuple[float, int]:
@@ -93,19 +97,20 @@ def bus_cost(generations: int, repeats: int, port: int) -> list[tuple[float, flo
     return pairs
 
 
-def scaling(generations: int, repeats: int, port: int) -> list[tuple[float, float]]:
+def scaling(generations: int, repeats: int, port: int,
+            warm: str) -> list[tuple[float, float]]:
     """(1 worker, 2 workers) wall time per trial of the 2 x 2 es_table job, `repeats` pairs
     run alternately on one stack: a second worker is started for each 2-worker run and
     stopped after it."""
     pairs = []
     with _warm_stack(port) as (st, dx):
         for _ in range(repeats):
-            one = _wall_per_trial(dx, _table_job(generations))[0]
+            one = _wall_per_trial(dx, _table_job(generations, warm))[0]
             st.start_worker("worker-2")
             st.wait_ready(workers=2)
             dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2))).wait(
                 timeout=120)  # both workers have compiled the scene
-            two = _wall_per_trial(dx, _table_job(generations))[0]
+            two = _wall_per_trial(dx, _table_job(generations, warm))[0]
             st.kill("worker-2", signal.SIGTERM)
             del st.procs["worker-2"]
             pairs.append((one, two))
@@ -161,16 +166,21 @@ def main() -> None:
     ap.add_argument("--port", type=int, default=7490)
     ap.add_argument("--only", choices=["bus", "scale", "lookup"], nargs="+",
                     default=["bus", "scale", "lookup"], help="run only these comparisons")
+    ap.add_argument("--warm", choices=["off", "neighbours"], nargs="+",
+                    default=["off", "neighbours"],
+                    help="the table job's warm starts: off (4 entries at once) or neighbours "
+                    "(2 at once); one scaling comparison each")
     args = ap.parse_args()
     if "bus" in args.only:
         _compare(bus_cost(args.generations, args.repeats, args.port), (
             "es_primitive in a local loop:", "es_primitive through the bus, 1 worker:",
             "bus / local, each pair:", "bus cost per trial (bus / in-process):"),
             lambda local, bus: bus / local)
-    if "scale" in args.only:
-        _compare(scaling(args.generations // 2, args.repeats, args.port + 1), (
-            "es_table, 1 worker:", "es_table, 2 workers:", "1 worker / 2 workers, each pair:",
-            "throughput 2 workers / 1 worker:"), lambda one, two: one / two)
+    for warm in args.warm if "scale" in args.only else []:
+        _compare(scaling(args.generations // 2, args.repeats, args.port + 1, warm), (
+            f"es_table (warm {warm}), 1 worker:", f"es_table (warm {warm}), 2 workers:",
+            "1 worker / 2 workers, each pair:", "throughput 2 workers / 1 worker:"),
+            lambda one, two: one / two)
     if "lookup" in args.only:
         p50, p99, rate = lookup_latency(args.lookups, args.port + 3)
         print(f"store ES lookup: p50 {p50:.2f} ms, p99 {p99:.2f} ms, {rate:.0f} lookups/s "
