@@ -4,6 +4,9 @@ Fair sharing: each trial of a lease batch goes to the job with the fewest trials
 right now (ties to the job served longest ago), so several jobs progress together whatever
 their sizes. A learner's group of trials (an ES entry's generation) is leased whole to one
 worker when the batch has room for it, so the worker that finishes it can report it at once.
+The jobs' ranks live in a heap per trial kind, kept up to date as leases come and go, and the
+queued trials and open groups in counters, so a lease costs about the same with 10 active jobs
+as with 10,000 (it scanned them all before: 5 ms a batch at 1,000 jobs, BENCHMARKS.md).
 Thread-safe behind its own short lock: the lease path (zenoh query threads) and the result
 path (the job driver) never wait on each other's longer work.
 """
@@ -14,6 +17,7 @@ import heapq
 import itertools
 import threading
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 TrialKey = tuple[str, str]  # (job_id, trial_id)
@@ -57,6 +61,12 @@ class _JobQueue:
     groups: dict[str, int] = field(default_factory=dict)  # open trials by group
     leased: int = 0
     last_served: int = 0
+    ranked: dict[str, tuple[int, int]] = field(default_factory=dict)
+    """The rank (leased, last_served) of its live entry in each kind's heap it is in."""
+
+    @property
+    def rank(self) -> tuple[int, int]:
+        return self.leased, self.last_served
 
     def pending_count(self, kinds: set[str] | None = None) -> int:
         return sum(len(q) for k, q in self.pending.items() if kinds is None or k in kinds)
@@ -84,6 +94,12 @@ class Scheduler:
         self._held: dict[str, int] = {}  # leases held, by worker
         self._granted: list[tuple[str, str, int, str]] = []
         self._tick = 0
+        self._ranked: dict[str, list[tuple[int, int, str]]] = {}
+        """By kind, a heap of (leased, last_served, job) of the jobs with queued trials of it,
+        kept lazily: an entry whose job has gone, changed rank or emptied that queue is
+        dropped when it comes up."""
+        self._queued: dict[str, int] = {}  # queued trials by kind, over every job
+        self._groups = 0  # open groups, over every job
         self._lock = threading.Lock()
 
     def add_job(self, job_id: str, lease_s: float) -> None:
@@ -100,50 +116,124 @@ class Scheduler:
         with self._lock:
             q = self._jobs[job_id]
             for trial_id, kind, body in trials:
-                q.open(trial_id, _Trial(kind, body, attempts.get(trial_id, 0),
-                                        group=groups.get(trial_id)))
-                q.pending.setdefault(kind, deque()).append(trial_id)
+                self._open(q, trial_id, _Trial(kind, body, attempts.get(trial_id, 0),
+                                               group=groups.get(trial_id)))
+                self._enqueue(q, trial_id, kind)
+            self._rank(job_id, q)
 
     def remove_job(self, job_id: str) -> None:
         """Forget a finished or cancelled job: its queue, its trials and its leases."""
         with self._lock:
             q = self._jobs.pop(job_id, None)
             if q is None:
-                return
+                return  # its heap entries go stale with it
             for trial_id in q.trials:
                 self._drop_lease((job_id, trial_id))
+            for kind, ids in q.pending.items():
+                if ids:
+                    self._count_out(kind, len(ids))
+            self._groups -= len(q.groups)
 
     def lease(self, worker_id: str, kinds: set[str], n: int, now: float,
               workers: int = 1) -> list[Grant]:
         """Hand up to `n` trials of `kinds` to `worker_id`, fairly across jobs: one trial at a
         time by rank, or a group of trials at once (`_pick`). A group goes whole, or as much of
         it as fits when it comes first; a later one that does not fit waits for the worker's
-        next ask, and its job sits out the rest of the batch.
+        next ask, and its job sits out the rest of the batch (after `PASS` such jobs the batch
+        ends, so a lease never walks every job).
 
         A worker keeps busy while one group's results travel if it holds part of another, so
         with fewer than two open groups for each of the `workers` live workers, each group is
         split among as many workers as that takes (`_spread`)."""
         grants: list[Grant] = []
         with self._lock:
-            spread = _spread(workers, sum(len(q.groups) for q in self._jobs.values()))
+            spread = _spread(workers, self._groups)
             taken: dict[str, dict[str, int]] = {}  # this batch's trials by job and group
-            ranked = [(q.leased, q.last_served, job_id) for job_id, q in self._jobs.items()
-                      if q.pending_count(kinds)]
-            heapq.heapify(ranked)
-            while ranked and len(grants) < n:
-                _, _, job_id = heapq.heappop(ranked)
+            passed: list[tuple[str, str]] = []  # (kind, job) sitting out: ranked again after
+            while len(grants) < n and len(passed) < PASS:
+                top = self._top(kinds)
+                if top is None:
+                    break
+                kind, job_id = top
                 q = self._jobs[job_id]
-                kind = next(k for k, ids in q.pending.items() if ids and k in kinds)
+                del q.ranked[kind]
                 picked = _pick(q, q.pending[kind], n - len(grants), not grants, spread,
                                taken.setdefault(job_id, {}))
-                if not picked:
-                    continue  # this job sits out the rest of the batch
+                if not picked:  # its next group does not fit: it sits out the batch
+                    passed.append((kind, job_id))
+                    continue
+                self._count_out(kind, len(picked))
                 grants += [self._grant(worker_id, job_id, q, t, now) for t in picked]
                 self._tick += 1
                 q.last_served = self._tick
-                if q.pending_count(kinds):
-                    heapq.heappush(ranked, (q.leased, q.last_served, job_id))
+                self._rank(job_id, q)
+            for kind, job_id in passed:
+                self._rank(job_id, self._jobs[job_id], [kind])
         return grants
+
+    def _top(self, kinds: set[str]) -> tuple[str, str] | None:
+        """(kind, job) of the best-ranked live entry over the heaps of `kinds`, popped; stale
+        entries above it are dropped."""
+        best: tuple[int, int, str, str] | None = None
+        for kind in sorted(kinds & self._ranked.keys()):
+            heap = self._ranked[kind]
+            while heap:
+                leased, served, job_id = heap[0]
+                q = self._jobs.get(job_id)
+                if q is not None and q.ranked.get(kind) == (leased, served) \
+                        and q.pending.get(kind):
+                    break
+                heapq.heappop(heap)  # stale: the job's live entry, if any, is further down
+            if heap and (best is None or heap[0] < best[:3]):
+                best = (*heap[0], kind)
+        if best is None:
+            return None
+        heapq.heappop(self._ranked[best[3]])
+        return best[3], best[2]
+
+    def _rank(self, job_id: str, q: _JobQueue, kinds: Iterable[str] | None = None) -> None:
+        """Enter the job in the heap of each kind (of `kinds`) it has queued trials of, at its
+        current rank, where it is not there at that rank already; a heap whose stale entries
+        outnumber its live ones is rebuilt."""
+        for kind in q.pending if kinds is None else kinds:
+            if q.ranked.get(kind) == q.rank or not q.pending.get(kind):
+                continue
+            q.ranked[kind] = q.rank
+            heap = self._ranked.setdefault(kind, [])
+            heapq.heappush(heap, (*q.rank, job_id))
+            if len(heap) > 2 * len(self._jobs) + 64:
+                heap[:] = [(*jq.ranked[kind], j) for j, jq in self._jobs.items()
+                           if kind in jq.ranked]
+                heapq.heapify(heap)
+
+    def _open(self, q: _JobQueue, trial_id: str, trial: _Trial) -> None:
+        groups = len(q.groups)
+        q.open(trial_id, trial)
+        self._groups += len(q.groups) - groups
+
+    def _drop(self, q: _JobQueue, trial_id: str) -> _Trial | None:
+        groups = len(q.groups)
+        trial = q.drop(trial_id)
+        self._groups += len(q.groups) - groups
+        return trial
+
+    def _enqueue(self, q: _JobQueue, trial_id: str, kind: str, front: bool = False) -> None:
+        """Queue a trial at the back (new work) or the front (a re-issue)."""
+        ids = q.pending.setdefault(kind, deque())
+        ids.appendleft(trial_id) if front else ids.append(trial_id)
+        self._queued[kind] = self._queued.get(kind, 0) + 1
+
+    def _unqueue(self, q: _JobQueue, trial_id: str, kind: str) -> None:
+        """Take a trial out of the middle of its job's queue."""
+        q.pending[kind].remove(trial_id)
+        self._count_out(kind, 1)
+
+    def _count_out(self, kind: str, n: int) -> None:
+        left = self._queued[kind] - n
+        if left:
+            self._queued[kind] = left
+        else:
+            del self._queued[kind]
 
     def _grant(self, worker_id: str, job_id: str, q: _JobQueue, trial_id: str,
                now: float) -> Grant:
@@ -190,11 +280,12 @@ class Scheduler:
                     return None  # a revoked lease's late result
                 self._drop_lease((job_id, trial_id))
                 q.leased -= 1
+                self._rank(job_id, q)
             elif attempt != t.attempts or t.revoked:
                 return None
             else:
-                q.pending[t.kind].remove(trial_id)
-            q.drop(trial_id)
+                self._unqueue(q, trial_id, t.kind)
+            self._drop(q, trial_id)
             return t.kind
 
     def close(self, job_id: str, trial_id: str) -> None:
@@ -202,13 +293,14 @@ class Scheduler:
         place in the queue (a lost lease is re-queued before it is found out of attempts)."""
         with self._lock:
             q = self._jobs.get(job_id)
-            t = q.drop(trial_id) if q else None
+            t = self._drop(q, trial_id) if q else None
             if q is None or t is None:
                 return
             if self._drop_lease((job_id, trial_id)) is not None:
                 q.leased -= 1
+                self._rank(job_id, q)
             else:
-                q.pending[t.kind].remove(trial_id)
+                self._unqueue(q, trial_id, t.kind)
 
     def _drop_lease(self, key: TrialKey) -> LeaseInfo | None:
         info = self._leases.pop(key, None)
@@ -222,7 +314,8 @@ class Scheduler:
         q.leased -= 1
         t = q.trials[key[1]]
         t.revoked = True
-        q.pending[t.kind].appendleft(key[1])  # a re-issue goes before new work
+        self._enqueue(q, key[1], t.kind, front=True)  # a re-issue goes before new work
+        self._rank(key[0], q)
         return t.attempts
 
     def expire(self, now: float) -> list[tuple[str, str, int]]:
@@ -248,7 +341,7 @@ class Scheduler:
         holds about as many as the others: the queue and all leases held, shared out, less
         what it holds (at least 1 while it holds none and there is work)."""
         with self._lock:
-            queued = sum(q.pending_count(kinds) for q in self._jobs.values())
+            queued = sum(self._queued.get(k, 0) for k in kinds)
             if not queued:
                 return 0
             mine = self._held.get(worker_id, 0)
@@ -258,11 +351,16 @@ class Scheduler:
     def queued_total(self, kinds: set[str] | None = None) -> int:
         """Trials waiting for a lease, over every job (of `kinds`, if given)."""
         with self._lock:
-            return sum(q.pending_count(kinds) for q in self._jobs.values())
+            if kinds is None:
+                return sum(self._queued.values())
+            return sum(self._queued.get(k, 0) for k in kinds)
 
 
 SCAN = 256
 """How far into a job's queue a lease looks past groups the batch may take no more of."""
+PASS = 16
+"""How many jobs a lease batch passes over (their next group does not fit what room is left)
+before it ends with that room unused: the worker asks again, and they come first then."""
 
 
 def _pick(q: _JobQueue, ids: deque[str], room: int, first: bool, spread: int,
