@@ -149,18 +149,21 @@ class Scheduler:
         with self._lock:
             spread = _spread(workers, self._groups)
             taken: dict[str, dict[str, int]] = {}  # this batch's trials by job and group
-            passed: list[tuple[str, str]] = []  # (kind, job) sitting out: ranked again after
-            while len(grants) < n and len(passed) < PASS:
+            passed: list[tuple[str, str]] = []  # (kind, job) popped, ranked again after
+            sitting: set[str] = set()  # jobs whose next group did not fit: out of this batch
+            while len(grants) < n and len(sitting) < PASS:
                 top = self._top(kinds)
                 if top is None:
                     break
                 kind, job_id = top
                 q = self._jobs[job_id]
                 del q.ranked[kind]
-                picked = _pick(q, q.pending[kind], n - len(grants), not grants, spread,
-                               taken.setdefault(job_id, {}))
-                if not picked:  # its next group does not fit: it sits out the batch
+                picked = [] if job_id in sitting else _pick(
+                    q, q.pending[kind], n - len(grants), not grants, spread,
+                    taken.setdefault(job_id, {}))
+                if not picked:
                     passed.append((kind, job_id))
+                    sitting.add(job_id)
                     continue
                 self._count_out(kind, len(picked))
                 grants += [self._grant(worker_id, job_id, q, t, now) for t in picked]
@@ -173,9 +176,10 @@ class Scheduler:
 
     def _top(self, kinds: set[str]) -> tuple[str, str] | None:
         """(kind, job) of the best-ranked live entry over the heaps of `kinds`, popped; stale
-        entries above it are dropped."""
-        best: tuple[int, int, str, str] | None = None
-        for kind in sorted(kinds & self._ranked.keys()):
+        entries above it are dropped. A job first in several heaps gives the kind it queued
+        first."""
+        best: tuple[int, int, str, int, str] | None = None
+        for kind in kinds & self._ranked.keys():
             heap = self._ranked[kind]
             while heap:
                 leased, served, job_id = heap[0]
@@ -184,12 +188,13 @@ class Scheduler:
                         and q.pending.get(kind):
                     break
                 heapq.heappop(heap)  # stale: the job's live entry, if any, is further down
-            if heap and (best is None or heap[0] < best[:3]):
-                best = (*heap[0], kind)
+            if heap:
+                here = (*heap[0], list(self._jobs[heap[0][2]].pending).index(kind), kind)
+                best = here if best is None or here < best else best
         if best is None:
             return None
-        heapq.heappop(self._ranked[best[3]])
-        return best[3], best[2]
+        heapq.heappop(self._ranked[best[4]])
+        return best[4], best[2]
 
     def _rank(self, job_id: str, q: _JobQueue, kinds: Iterable[str] | None = None) -> None:
         """Enter the job in the heap of each kind (of `kinds`) it has queued trials of, at its
@@ -359,7 +364,7 @@ class Scheduler:
 SCAN = 256
 """How far into a job's queue a lease looks past groups the batch may take no more of."""
 PASS = 16
-"""How many jobs a lease batch passes over (their next group does not fit what room is left)
+"""How many jobs a lease batch lets sit out (their next group does not fit what room is left)
 before it ends with that room unused: the worker asks again, and they come first then."""
 
 
