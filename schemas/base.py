@@ -17,6 +17,16 @@ class Wire(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+class Envelope(Wire):
+    """What carries trials between services (lease queries, leases, outcomes): fields it does
+    not know are ignored, so a service older than its peer still reads what the peer added
+    (a rack is upgraded one machine at a time). A field added to an envelope must therefore
+    be one an older reader may safely ignore; what a trial is (its request and result) and
+    everything a user sends stay strict."""
+
+    model_config = ConfigDict(extra="ignore")
+
+
 class JobSpecBase(Wire):
     """What every job kind carries besides its own parameters."""
 

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from pydantic import Field, TypeAdapter, model_validator
 
-from schemas.base import Finite, Wire
+from schemas.base import Envelope, Finite, Wire
 from schemas.dmp import DmpDemoRequest, DmpDemoResult, DmpExecRequest, DmpExecResult
 from schemas.es import EsTrialRequest, EsTrialResult
 from schemas.novelty import (
@@ -38,7 +38,7 @@ MAX_BATCH = 1024
 """The most trials one lease reply, result batch or request batch carries."""
 
 
-class LeaseRequest(Wire):
+class LeaseRequest(Envelope):
     """A worker asking `trials/lease` for up to `max_trials` trials of the kinds it runs."""
 
     worker_id: str = Field(min_length=1, max_length=128)
@@ -50,7 +50,7 @@ class LeaseRequest(Wire):
                             "most this many leases from each orchestrator shard.")
 
 
-class Lease(Wire):
+class Lease(Envelope):
     """One trial handed to one worker until `deadline` (unix seconds)."""
 
     job_id: str
@@ -63,14 +63,14 @@ class Lease(Wire):
                               "as soon as it holds no more leases of their group.")
 
 
-class LeaseReply(Wire):
+class LeaseReply(Envelope):
     """Leases (none: nothing to do, and how long to wait before asking again)."""
 
     leases: list[Lease] = Field(default_factory=list, max_length=MAX_BATCH)
     retry_after_s: Finite = 0.0
 
 
-class TrialOutcome(Wire):
+class TrialOutcome(Envelope):
     """One trial's result or the reason it failed, from the worker that held its lease."""
 
     job_id: str
@@ -81,7 +81,7 @@ class TrialOutcome(Wire):
     error: str | None = Field(None, max_length=4000)
 
 
-class TrialOutcomes(Wire):
+class TrialOutcomes(Envelope):
     """A batch of one job's outcomes: a worker puts it on `trials/{job}/results` with the
     recordings left out (what the orchestrator counts) and whole on `trials/{job}/recordings`
     (what the recorder and live views show)."""

@@ -13,6 +13,7 @@ on a key of its own, so the orchestrator decodes only what it counts.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -186,8 +187,9 @@ class Worker:
                     try:
                         reply = decode(LeaseReply, r.ok.payload.to_bytes())
                     except WireError as exc:
-                        log.warning("dropped a malformed lease reply: %s", exc)
-                        continue
+                        reply = self._salvage(r.ok.payload.to_bytes(), exc)
+                        if reply is None:
+                            continue
                     retry = min(retry, reply.retry_after_s)
                     if reply.leases:
                         got += len(reply.leases)
@@ -212,6 +214,41 @@ class Worker:
                 idle = min(1.0, idle + 0.1)
             else:
                 stop.wait(min(max(retry, 0.01), 1.0))
+
+    def _salvage(self, raw: bytes, exc: WireError) -> LeaseReply | None:
+        """A lease reply that failed as a whole, read one lease at a time: the leases this
+        worker can read are kept, and each one it cannot (a newer orchestrator's request) is
+        put back at once as a failed trial that names the field, so the job counts it with
+        that reason instead of waiting out its lease. None: not even that could be read."""
+        try:
+            leases = json.loads(raw)["leases"]
+        except (ValueError, TypeError, KeyError):
+            log.warning("dropped a malformed lease reply: %s", exc)
+            return None
+        good: list[Lease] = []
+        failed: dict[str, list[TrialOutcome]] = {}
+        for item in leases if isinstance(leases, list) else []:
+            try:
+                good.append(decode(Lease, json.dumps(item).encode()))
+            except (WireError, TypeError, ValueError) as bad:
+                try:
+                    failed.setdefault(str(item["job_id"]), []).append(TrialOutcome(
+                        job_id=str(item["job_id"]), trial_id=str(item["trial_id"]),
+                        worker_id=self.worker_id, attempt=int(item["attempt"]),
+                        error=f"this worker cannot read the lease: {bad}"[:4000]))
+                except (KeyError, TypeError, ValueError):
+                    log.warning("dropped a lease it cannot read or name: %s", bad)
+        for job_id, outcomes in failed.items():
+            log.warning("failed %d leased trials of %s it cannot read (a newer orchestrator?): "
+                        "%s", len(outcomes), job_id, outcomes[0].error)
+            try:
+                body = encode(TrialOutcomes(job_id=job_id, outcomes=outcomes))
+            except ValueError as bad:  # not even a job id it could name
+                log.warning("dropped the failures of leases it cannot name: %s", bad)
+                continue
+            self.session.put(self.keys.trial_results(job_id), body)
+            self.session.put(self.keys.trial_recordings(job_id), body)
+        return LeaseReply(leases=good, retry_after_s=0.0 if good else 1.0)
 
     def run(self, stop: threading.Event) -> None:
         """Run leased trials until stopped, putting outcomes in batches."""
