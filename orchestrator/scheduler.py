@@ -131,7 +131,7 @@ class Scheduler:
                 self._drop_lease((job_id, trial_id))
             for kind, ids in q.pending.items():
                 if ids:
-                    self._count_out(kind, len(ids))
+                    _count_down(self._queued, kind, len(ids))
             self._groups -= len(q.groups)
 
     def lease(self, worker_id: str, kinds: set[str], n: int, now: float,
@@ -165,7 +165,7 @@ class Scheduler:
                     passed.append((kind, job_id))
                     sitting.add(job_id)
                     continue
-                self._count_out(kind, len(picked))
+                _count_down(self._queued, kind, len(picked))
                 grants += [self._grant(worker_id, job_id, q, t, now) for t in picked]
                 self._tick += 1
                 q.last_served = self._tick
@@ -178,34 +178,43 @@ class Scheduler:
         """(kind, job) of the best-ranked live entry over the heaps of `kinds`, popped; stale
         entries above it are dropped. A job first in several heaps gives the kind it queued
         first."""
-        best: tuple[int, int, str, int, str] | None = None
-        for kind in kinds & self._ranked.keys():
-            heap = self._ranked[kind]
+        best: tuple[int, int, str] | None = None
+        best_kind = ""
+        for kind in kinds:
+            heap = self._ranked.get(kind)
             while heap:
-                leased, served, job_id = heap[0]
+                leased, served, job_id = top = heap[0]
                 q = self._jobs.get(job_id)
                 if q is not None and q.ranked.get(kind) == (leased, served) \
                         and q.pending.get(kind):
                     break
                 heapq.heappop(heap)  # stale: the job's live entry, if any, is further down
-            if heap:
-                here = (*heap[0], list(self._jobs[heap[0][2]].pending).index(kind), kind)
-                best = here if best is None or here < best else best
+            else:
+                continue
+            if best is None or top < best or (top == best and self._queued_first(
+                    self._jobs[top[2]], kind, best_kind)):
+                best, best_kind = top, kind
         if best is None:
             return None
-        heapq.heappop(self._ranked[best[4]])
-        return best[4], best[2]
+        heapq.heappop(self._ranked[best_kind])
+        return best_kind, best[2]
+
+    @staticmethod
+    def _queued_first(q: _JobQueue, kind: str, other: str) -> bool:
+        order = list(q.pending)
+        return order.index(kind) < order.index(other)
 
     def _rank(self, job_id: str, q: _JobQueue, kinds: Iterable[str] | None = None) -> None:
         """Enter the job in the heap of each kind (of `kinds`) it has queued trials of, at its
         current rank, where it is not there at that rank already; a heap whose stale entries
         outnumber its live ones is rebuilt."""
+        rank = q.rank
         for kind in q.pending if kinds is None else kinds:
-            if q.ranked.get(kind) == q.rank or not q.pending.get(kind):
+            if q.ranked.get(kind) == rank or not q.pending[kind]:
                 continue
-            q.ranked[kind] = q.rank
+            q.ranked[kind] = rank
             heap = self._ranked.setdefault(kind, [])
-            heapq.heappush(heap, (*q.rank, job_id))
+            heapq.heappush(heap, (*rank, job_id))
             if len(heap) > 2 * len(self._jobs) + 64:
                 heap[:] = [(*jq.ranked[kind], j) for j, jq in self._jobs.items()
                            if kind in jq.ranked]
@@ -231,14 +240,7 @@ class Scheduler:
     def _unqueue(self, q: _JobQueue, trial_id: str, kind: str) -> None:
         """Take a trial out of the middle of its job's queue."""
         q.pending[kind].remove(trial_id)
-        self._count_out(kind, 1)
-
-    def _count_out(self, kind: str, n: int) -> None:
-        left = self._queued[kind] - n
-        if left:
-            self._queued[kind] = left
-        else:
-            del self._queued[kind]
+        _count_down(self._queued, kind)
 
     def _grant(self, worker_id: str, job_id: str, q: _JobQueue, trial_id: str,
                now: float) -> Grant:
@@ -407,9 +409,9 @@ def _spread(workers: int, groups: int) -> int:
     return max(1, min(workers, -(-2 * workers // groups)))
 
 
-def _count_down(counts: dict[str, int], key: str) -> None:
-    """One fewer of `key` in `counts`, which holds no zeros."""
-    left = counts[key] - 1
+def _count_down(counts: dict[str, int], key: str, n: int = 1) -> None:
+    """`n` fewer of `key` in `counts`, which holds no zeros."""
+    left = counts[key] - n
     if left:
         counts[key] = left
     else:

@@ -14,7 +14,7 @@ import heapq
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from orchestrator.scheduler import Grant, Scheduler, _pick, _spread
+from orchestrator.scheduler import Grant, Scheduler, _count_down, _pick, _spread
 
 KINDS = ("a", "b")
 WORKERS = ("w1", "w2", "w3")
@@ -54,7 +54,7 @@ class ScanningScheduler(Scheduler):
                                taken.setdefault(job_id, {}))
                 if not picked:
                     continue
-                self._count_out(kind, len(picked))
+                _count_down(self._queued, kind, len(picked))
                 grants += [self._grant(worker_id, job_id, q, t, now) for t in picked]
                 self._tick += 1
                 q.last_served = self._tick

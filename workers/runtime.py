@@ -226,28 +226,25 @@ class Worker:
             log.warning("dropped a malformed lease reply: %s", exc)
             return None
         good: list[Lease] = []
-        failed: dict[str, list[TrialOutcome]] = {}
+        failed: list[TrialOutcome] = []
         for item in leases if isinstance(leases, list) else []:
             try:
                 good.append(decode(Lease, json.dumps(item).encode()))
             except (WireError, TypeError, ValueError) as bad:
                 try:
-                    failed.setdefault(str(item["job_id"]), []).append(TrialOutcome(
+                    failed.append(TrialOutcome(
                         job_id=str(item["job_id"]), trial_id=str(item["trial_id"]),
                         worker_id=self.worker_id, attempt=int(item["attempt"]),
                         error=f"this worker cannot read the lease: {bad}"[:4000]))
                 except (KeyError, TypeError, ValueError):
                     log.warning("dropped a lease it cannot read or name: %s", bad)
-        for job_id, outcomes in failed.items():
-            log.warning("failed %d leased trials of %s it cannot read (a newer orchestrator?): "
-                        "%s", len(outcomes), job_id, outcomes[0].error)
+        if failed:
+            log.warning("failed %d leased trials it cannot read (a newer orchestrator?): %s",
+                        len(failed), failed[0].error)
             try:
-                body = encode(TrialOutcomes(job_id=job_id, outcomes=outcomes))
-            except ValueError as bad:  # not even a job id it could name
+                self._put(failed)
+            except ValueError as bad:  # a job id no batch can carry
                 log.warning("dropped the failures of leases it cannot name: %s", bad)
-                continue
-            self.session.put(self.keys.trial_results(job_id), body)
-            self.session.put(self.keys.trial_recordings(job_id), body)
         return LeaseReply(leases=good, retry_after_s=0.0 if good else 1.0)
 
     def run(self, stop: threading.Event) -> None:
