@@ -24,13 +24,20 @@ from pathlib import Path
 
 import zenoh
 
-from bus import DexlabError, open_session, serve
-from schemas.codec import encode
+from bus import DexlabError, open_session, payload_of, serve
+from schemas.codec import decode, encode
 from schemas.errors import Error, ErrorCode
 from schemas.es import EsTrialRequest, EsTrialResult
 from schemas.jobs import JobEvent, JobState, JobStatus, Progress
 from schemas.keys import Keys
-from schemas.trials import IssuedTrial, IssuedTrials, TrialOutcome, TrialOutcomes
+from schemas.trials import (
+    IssuedQuery,
+    IssuedReply,
+    IssuedTrial,
+    IssuedTrials,
+    TrialOutcome,
+    TrialOutcomes,
+)
 from services.recorder import summarize
 from services.router import open_router
 
@@ -40,16 +47,25 @@ BLOCK = zenoh.CongestionControl.BLOCK
 
 class StandInOrchestrator:
     """A `jobs/**` queryable that answers `jobs/{id}` for the ids in `known` (not_found for
-    others) and counts the questions: the orchestrator as the recorder sees it."""
+    others) and counts the questions, and `jobs/{id}/trials` from the trials in `issued`: the
+    orchestrator as the recorder sees it."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, known: set[str] | None = None) -> None:
+    def __init__(self, session: zenoh.Session, keys: Keys, known: set[str] | None = None,
+                 issued: dict[str, list[IssuedTrial]] | None = None) -> None:
         self.keys = keys
         self.known = set(known or ())
+        self.issued = issued if issued is not None else {}
+        """Each job's issued trials, by job id (a test may add to it)."""
         self.asked: list[str] = []
         self._queryable = serve(session, f"{keys.prefix}/jobs/**", self._answer)
 
-    def _answer(self, query: zenoh.Query) -> JobStatus:
-        job_id = str(query.key_expr).split("/")[-1]
+    def _answer(self, query: zenoh.Query) -> JobStatus | IssuedReply:
+        *_, job_id, last = str(query.key_expr).split("/")
+        if last == "trials":
+            asked = set(decode(IssuedQuery, payload_of(query)).trial_ids)
+            return IssuedReply(job_id=job_id, trials=[
+                t for t in self.issued.get(job_id, []) if t.trial_id in asked])
+        job_id = last
         self.asked.append(job_id)
         if job_id not in self.known:
             raise DexlabError(Error(code=ErrorCode.NOT_FOUND, message=f"no job {job_id!r}"))

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import logging
-import traceback
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -17,11 +16,13 @@ from typing import Any, TypeVar
 import zenoh
 from pydantic import BaseModel, TypeAdapter
 
+from bus.throttle import Throttle
 from schemas.codec import MAX_PAYLOAD_BYTES, WireError, decode, encode
 from schemas.errors import Error, ErrorCode
-from schemas.keys import DEFAULT_ENDPOINT
+from schemas.keys import DEFAULT_ENDPOINT, Keys
 
 log = logging.getLogger(__name__)
+_warn = Throttle(log)
 T = TypeVar("T")
 
 
@@ -121,11 +122,17 @@ Handler = Callable[[zenoh.Query], BaseModel | bytes | None]
 
 def serve(session: zenoh.Session, key: str, handler: Handler) -> zenoh.Queryable:
     """Declare a queryable whose handler returns a model (or its JSON bytes); failures become
-    `Error` replies. A handler that returns None keeps the query and answers later with
-    `reply` (long-polls), or leaves it unanswered (a shard that does not own the subject).
+    `Error` replies, and so does a query on a wildcard key expression (it names no one key, so
+    nothing is answered, changed or long-polled for it). A handler that returns None keeps the
+    query and answers later with `reply` (long-polls), or leaves it unanswered (a shard that
+    does not own the subject).
     """
 
     def on_query(query: zenoh.Query) -> None:
+        if not Keys.is_concrete(str(query.key_expr)):
+            _reply_error(query, Error(code=ErrorCode.INVALID, field="key_expr", message=(
+                f"a wildcard query ({query.key_expr}) is refused: ask one exact key")))
+            return
         try:
             answer = handler(query)
             if answer is not None:
@@ -136,7 +143,8 @@ def serve(session: zenoh.Session, key: str, handler: Handler) -> zenoh.Queryable
         except DexlabError as exc:
             _reply_error(query, exc.error)
         except Exception as exc:  # a service must outlive any handler bug
-            log.error("handler for %s failed: %s", key, traceback.format_exc())
+            _warn.error(f"handler for {key} failed", f": {type(exc).__name__}: {exc}",
+                        exc_info=True)
             _reply_error(query, Error(code=ErrorCode.INTERNAL,
                                       message=f"{type(exc).__name__}: {exc}"))
 

@@ -92,6 +92,8 @@ class JobHandle:
         inbox: queue.Queue[JobEvent] = queue.Queue()
 
         def on_event(sample: zenoh.Sample) -> None:
+            if not Keys.is_concrete(str(sample.key_expr)):
+                return  # a wildcard put, not this job's orchestrator
             with suppress(WireError):
                 inbox.put(decode(JobEvent, sample.payload.to_bytes()))
 

@@ -374,6 +374,9 @@ def cmd_store(args: argparse.Namespace) -> None:
     if args.op is None:
         cmd_service(args)
         return
+    if args.op == "verify":
+        _store_verify(args)
+        return
     if args.op != "list" and not args.target:
         raise UsageError(f"store {args.op}: give " + (
             "the query as inline JSON or a JSON file" if args.op == "lookup" else "an id"))
@@ -400,6 +403,29 @@ def cmd_store(args: argparse.Namespace) -> None:
             answer = dx.store.lookup(doc)
             _warn_extrapolated(answer)
             _print(answer, args)
+
+
+def _store_verify(args: argparse.Namespace) -> None:
+    """Read `--data`'s primitive store file offline: list the rows the store passes over (id
+    and reason); exit code 1 when there are any."""
+    import sqlite3
+
+    from services.store.verify import verify_store
+
+    try:
+        report = verify_store(args.data / "primitives.sqlite")
+    except (OSError, ValueError, sqlite3.Error) as exc:
+        sys.exit(f"dexlab: {exc}")
+    if args.json:
+        _print(report, args)
+    else:
+        print("\n".join([f"{d['id']}  {d['reason']}" for d in report["damaged"]]
+                        + [f"{n['id']}  written by a newer Dexlab (data version {n['version']}): "
+                           "kept, not served" for n in report["newer"]]
+                        + [f"{report['rows']} rows, {len(report['damaged'])} damaged, "
+                           f"{len(report['newer'])} of a newer data version"]))
+    if report["damaged"]:
+        sys.exit(1)
 
 
 def cmd_record(args: argparse.Namespace) -> None:
@@ -432,8 +458,21 @@ def cmd_schemas(args: argparse.Namespace) -> None:
 
 
 def cmd_secure(args: argparse.Namespace) -> None:
-    from services.security import init_profile
+    from services.security import SecureProfile, init_profile, rotate
 
+    if args.op == "rotate":
+        profile = SecureProfile(args.dir.resolve())
+        if not profile.settings_file.exists():
+            raise UsageError(f"secure rotate: {args.dir} holds no profile written by "
+                             "`dexlab secure init` (no profile.json)")
+        try:
+            roles = args.role or (None if not args.certificates else [])
+            changed = rotate(profile, roles, args.certificates, args.host or None)
+        except ValueError as exc:
+            raise UsageError(f"secure rotate: {exc}") from None
+        print("\n".join(changed))
+        print("copy these to their machines, then restart the router and the roles rotated")
+        return
     profile = init_profile(args.dir, args.host or None, args.prefix, args.config_dir)
     for service, path in profile.configs().items():
         print(f"{service:13s} {path}")
@@ -564,7 +603,9 @@ def parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_cancel)
     p = client_parser("store", "run the primitive store (no OP), or query it (OP)")
     p.add_argument("--data", type=Path, default=Path("dexlab-data"), help="state directory")
-    p.add_argument("op", nargs="?", choices=["list", "get", "delete", "lookup"])
+    p.add_argument("op", nargs="?", choices=["list", "get", "delete", "lookup", "verify"],
+                   help="verify reads --data's store file offline and lists the rows it "
+                   "cannot serve (exit code 1 when there are any)")
     p.add_argument("target", nargs="?", help="id (get/delete), or the query (lookup) as "
                    "inline JSON or a JSON file")
     p.add_argument("--kind")
@@ -587,12 +628,18 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("schemas", help="write the JSON Schema of every wire model")
     p.add_argument("dir", type=Path)
     p.set_defaults(fn=cmd_schemas)
-    p = sub.add_parser("secure", help="generate the secure profile: TLS, passwords, ACL")
-    p.add_argument("op", choices=["init"])
+    p = sub.add_parser("secure", help="generate the secure profile: TLS, passwords, ACL "
+                       "(init), or renew its secrets and ACL (rotate); docs/secure.md")
+    p.add_argument("op", choices=["init", "rotate"])
     p.add_argument("dir", type=Path)
     p.add_argument("--host", action="append", metavar="NAME_OR_IP",
                    help="a name or address the router is reached by (repeatable; default "
-                        "localhost, 127.0.0.1, router)")
+                        "localhost, 127.0.0.1, router; rotate: the hosts given to init)")
+    p.add_argument("--role", action="append", metavar="ROLE",
+                   help="rotate: give this role a new password (repeatable; default every "
+                        "role unless --certificates)")
+    p.add_argument("--certificates", action="store_true",
+                   help="rotate: a new CA and router certificate")
     p.add_argument("--prefix", default=DEFAULT_PREFIX)
     p.add_argument("--config-dir", type=Path, default=None,
                    help="where the files will be read from on the target machines (default DIR)")

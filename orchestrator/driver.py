@@ -25,6 +25,7 @@ from typing import Any
 import zenoh
 
 from bus import DexlabError, request, trace
+from bus.throttle import Throttle
 from orchestrator.jobdb import JobDB, JobRow
 from orchestrator.learners import LEARNERS, Learner, PartedLearner
 from orchestrator.learners.base import FailingLearner
@@ -36,7 +37,7 @@ from schemas.jobs import JOB_SPEC, JobEvent, JobSpec, JobState, Progress
 from schemas.keys import Keys
 from schemas.store import Primitive, Provenance, PutManyQuery, PutManyReply
 from schemas.trials import TrialOutcome, TrialResult
-from schemas.versions import CHECKPOINT_VERSION
+from schemas.versions import CHECKPOINT_VERSION, NewerDataError
 
 log = logging.getLogger(__name__)
 
@@ -94,11 +95,16 @@ class JobDriver:
         self.wake_leases = wake_leases
         self.cfg = cfg
         self.active: dict[str, ActiveJob] = {}
+        self.refused: dict[str, str] = {}
+        """Unfinished jobs of a newer data version (why, by id): not run, and never written,
+        so the newer Dexlab that wrote them resumes them."""
         self.lock = threading.RLock()
         self._outgoing: list[tuple[str, bytes]] = []
         self._inbox: deque[TrialOutcome] = deque()
         self._cond = threading.Condition()
         self._dropped = 0
+        self.warn = Throttle(log)
+        """What it logs per batch, step or retry, once per key and interval with a count."""
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._run, name="job-driver", daemon=True),
                          threading.Thread(target=self._outbox_loop, name="job-outbox",
@@ -132,14 +138,16 @@ class JobDriver:
         for t in self._threads:
             if t.is_alive():
                 t.join(timeout=5)
+        self.warn.flush()
 
     def _resume(self, row: JobRow) -> None:
         if self._load(row):
             self._commit({row.id: []})
 
     def _load(self, row: JobRow) -> bool:
-        """Make a stored job active as its last commit left it; False (and the job marked
-        failed) when its checkpoint cannot be read."""
+        """Make a stored job active as its last commit left it; False when its checkpoint is
+        of a newer data version (left exactly as it is, in `refused`) or cannot be read (the
+        job marked failed)."""
         try:
             stored = migrate_spec(row.kind, row.spec, row.checkpoint_version)
             spec = JOB_SPEC.validate_python(stored)
@@ -148,6 +156,11 @@ class JobDriver:
                 with self.db.transaction() as c:
                     self.db.update_job(c, row.id, spec=stored)
             learner = LEARNERS[row.kind].from_state(spec, state)
+        except NewerDataError as exc:
+            why = f"job {row.id}: {exc}"
+            self.refused = {**self.refused, row.id: why}  # replaced whole: other threads read it
+            log.warning("not running %s", why)
+            return False
         except Exception as exc:
             with self.db.transaction() as c:
                 self.db.update_job(c, row.id, state=JobState.FAILED,
@@ -161,7 +174,8 @@ class JobDriver:
         self.sched.add_job(row.id, spec.lease_s)
         self.sched.add(row.id, [(t.trial_id, t.kind, t.request) for t in pending],
                        attempts={t.trial_id: t.attempts for t in pending},
-                       groups={t.trial_id: t.group for t in pending if t.group is not None})
+                       groups={t.trial_id: t.group for t in pending if t.group is not None},
+                       holders={t.trial_id: t.worker_id for t in pending if t.worker_id})
         self.active[row.id] = job
         job.finishing = learner.done
         return True
@@ -212,7 +226,8 @@ class JobDriver:
         with self._cond:
             if len(self._inbox) + len(outcomes) > self.cfg.max_inbox:
                 self._dropped += len(outcomes)  # their leases expire and are re-issued
-                log.warning("inbox full: dropped %d outcomes so far", self._dropped)
+                self.warn.warn("inbox full: dropped outcome batches",
+                               f"; {self._dropped} outcomes so far")
                 return
             self._inbox.extend(outcomes)
             self._cond.notify()
@@ -234,7 +249,7 @@ class JobDriver:
                     self._tick(time.time())
                     next_tick = time.time() + self.cfg.tick_s
             except Exception:
-                log.error("job driver step failed: %s", traceback.format_exc())
+                self.warn.error("job driver step failed", exc_info=True)
 
     def _process(self, batch: list[TrialOutcome]) -> None:
         """Count the outcomes that come from live leases, then commit them as one group."""
@@ -295,9 +310,9 @@ class JobDriver:
         held are lost and their trials leased again; the jobs are pumped again after
         `retry_s`."""
         self.failed_commits += 1
-        log.error("a transaction of jobs %s failed (%s: %s); reloading them from their last "
-                  "commit and retrying in %.1f s", ", ".join(job_ids) or "-",
-                  type(exc).__name__, exc, self.cfg.retry_s)
+        self.warn.error("a transaction failed; its jobs are reloaded from their last commit",
+                        f"; the last of jobs {', '.join(job_ids)[:400] or '-'} "
+                        f"({type(exc).__name__}: {exc}), retried in {self.cfg.retry_s:.1f} s")
         del self._outgoing[mark:]
         self.sched.regrant(granted)
         self._retry_at = time.time() + self.cfg.retry_s
@@ -542,7 +557,7 @@ class JobDriver:
         while not self._stop.is_set():
             self._stored.wait(timeout=1.0)
             self._stored.clear()
-            rows = self.db.outbox(limit=50)
+            rows = self.db.outbox(limit=50, skip=tuple(self.refused))
             if not rows:
                 continue
             batch = PutManyQuery(primitives=[Primitive.model_validate_json(p) for _, _, p in rows])
@@ -550,7 +565,8 @@ class JobDriver:
                 request(self.session, self.keys.store("put_many"), batch, PutManyReply,
                         timeout=self.cfg.store_timeout_s)
             except DexlabError as exc:
-                log.warning("store put of %d primitives failed (%s); will retry", len(rows), exc)
+                self.warn.warn("store put of primitives failed; will retry",
+                               f"; the last of {len(rows)}: {exc}")
                 self._stop.wait(1.0)
                 self._stored.set()
                 continue
@@ -558,7 +574,7 @@ class JobDriver:
                 for primitive_id, _job_id, _payload in rows:
                     self.db.remove_outbox(primitive_id)
             except sqlite3.Error as exc:  # stored twice later is harmless: puts are by id
-                log.error("could not clear the outbox (%s); will retry", exc)
+                self.warn.error("could not clear the outbox; will retry", f": {exc}")
                 self._stop.wait(self.cfg.retry_s)
             self._stored.set()  # there may be more
             with self._cond:

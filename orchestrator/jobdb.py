@@ -231,6 +231,15 @@ class JobDB:
                     "SELECT * FROM trials WHERE job_id=? ORDER BY seq", (job_id,)).fetchall()
         return [TrialRow(*r) for r in rows]
 
+    def issued(self, job_id: str, trial_ids: list[str]) -> list[tuple[str, int, str]]:
+        """`(trial_id, seq, request JSON)` of those of `trial_ids` the job issued, by seq (a
+        read waits for a transaction in progress, so a trial already leased is found)."""
+        marks = ",".join("?" * len(trial_ids))
+        with self._lock:
+            return self._conn.execute(
+                f"SELECT trial_id, seq, request FROM trials WHERE job_id=? AND trial_id IN "
+                f"({marks}) ORDER BY seq", (job_id, *trial_ids)).fetchall()
+
     def trial_count(self, job_id: str) -> int:
         with self._lock:
             return self._conn.execute(
@@ -242,10 +251,14 @@ class JobDB:
         c.execute("INSERT OR REPLACE INTO outbox (id, job_id, payload) VALUES (?,?,?)",
                   (primitive_id, job_id, payload))
 
-    def outbox(self, limit: int = 100) -> list[tuple[str, str, str]]:
+    def outbox(self, limit: int = 100, skip: tuple[str, ...] = ()) -> list[tuple[str, str, str]]:
+        """Primitives waiting for the store, but those of the jobs in `skip` (a newer
+        Dexlab's, left for it)."""
+        marks = ",".join("?" * len(skip))
         with self._lock:
             return self._conn.execute(
-                "SELECT id, job_id, payload FROM outbox LIMIT ?", (limit,)).fetchall()
+                f"SELECT id, job_id, payload FROM outbox WHERE job_id NOT IN ({marks}) LIMIT ?",
+                (*skip, limit)).fetchall()
 
     def outbox_count(self, job_id: str) -> int:
         with self._lock:

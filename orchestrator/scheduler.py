@@ -51,6 +51,7 @@ class _Trial:
     attempts: int = 0
     revoked: bool = False  # its last lease expired or its worker died
     group: str | None = None
+    holder: str | None = None  # the worker of the last recorded attempt (a resumed job's)
 
 
 @dataclass
@@ -109,15 +110,18 @@ class Scheduler:
 
     def add(self, job_id: str, trials: list[tuple[str, str, str]],
             attempts: dict[str, int] | None = None,
-            groups: dict[str, str] | None = None) -> None:
+            groups: dict[str, str] | None = None,
+            holders: dict[str, str] | None = None) -> None:
         """Queue `(trial_id, kind, request JSON)` trials of a job, with their earlier attempts
-        (a resumed job's) and their groups (`Ask.group`); the job must be known."""
-        attempts, groups = attempts or {}, groups or {}
+        and the workers that held them (a resumed job's) and their groups (`Ask.group`); the
+        job must be known."""
+        attempts, groups, holders = attempts or {}, groups or {}, holders or {}
         with self._lock:
             q = self._jobs[job_id]
             for trial_id, kind, body in trials:
                 self._open(q, trial_id, _Trial(kind, body, attempts.get(trial_id, 0),
-                                               group=groups.get(trial_id)))
+                                               group=groups.get(trial_id),
+                                               holder=holders.get(trial_id)))
                 self._enqueue(q, trial_id, kind)
             self._rank(job_id, q)
 
@@ -273,9 +277,10 @@ class Scheduler:
             self._granted[:0] = granted
 
     def accept(self, job_id: str, trial_id: str, worker_id: str, attempt: int) -> str | None:
-        """The trial's kind if a result counts: its trial is open and it comes from the live
-        lease (or, with no lease known, e.g. after a restart, from the last attempt, not
-        revoked); else None. An accepted trial is closed, so a duplicate is refused."""
+        """The trial's kind if a result counts: its trial is open and it comes from a lease
+        this orchestrator granted, the live one, or with no lease held (after a restart) the
+        last recorded attempt and its worker, not revoked; never attempt 0 nor a trial that
+        was only queued. Else None; an accepted trial is closed, so a duplicate is refused."""
         with self._lock:
             q = self._jobs.get(job_id)
             t = q.trials.get(trial_id) if q else None
@@ -288,8 +293,9 @@ class Scheduler:
                 self._drop_lease((job_id, trial_id))
                 q.leased -= 1
                 self._rank(job_id, q)
-            elif attempt != t.attempts or t.revoked:
-                return None
+            elif (t.attempts == 0 or attempt != t.attempts or t.revoked
+                  or worker_id != t.holder):
+                return None  # never leased, leased since, or not this worker's lease
             else:
                 self._unqueue(q, trial_id, t.kind)
             self._drop(q, trial_id)

@@ -19,6 +19,7 @@ import zenoh
 
 from bus import serve, trace
 from bus.shards import Shard
+from bus.throttle import Throttle
 from orchestrator.api import JobsApi
 from orchestrator.driver import DriverConfig, JobDriver
 from orchestrator.jobdb import JobDB
@@ -58,6 +59,8 @@ class Orchestrator:
                                 config.driver)
         self.api = JobsApi(session, self.keys, self.driver, self.shard,
                            config.driver.store_timeout_s)
+        self.warn = Throttle(log)
+        """What it logs per received message, once per key and interval with a count."""
         self._decls: list[Any] = []
 
     @property
@@ -78,8 +81,9 @@ class Orchestrator:
             self.session.liveliness().declare_subscriber(k.all_workers, self._on_liveliness,
                                                          history=True),
         ]
-        log.info("orchestrator shard %d/%d serving under %s with %d resumed jobs",
-                 self.shard.index, self.shard.count, k.prefix, len(self.active))
+        log.info("orchestrator shard %d/%d serving under %s with %d resumed jobs (%d left "
+                 "as they are for a newer Dexlab)", self.shard.index, self.shard.count, k.prefix,
+                 len(self.active), len(self.driver.refused))
         return self
 
     def stop(self) -> None:
@@ -91,21 +95,26 @@ class Orchestrator:
             except Exception:
                 log.debug("undeclare failed", exc_info=True)
         self.db.close()
+        self.warn.flush()
 
     def _on_results(self, sample: zenoh.Sample) -> None:
-        """A worker's batch: dropped unless this shard owns the job, else to the driver."""
+        """A worker's batch: dropped unless its key names one job this shard owns (a wildcard
+        put names none), else to the driver."""
         trace.mark("orchestrator.results")
-        job_id = Keys.last(str(sample.key_expr), 2)
-        if not self.shard.owns(job_id) or job_id not in self.driver.active:
+        key = str(sample.key_expr)
+        job_id = Keys.last(key, 2)
+        if (not Keys.is_concrete(key) or not self.shard.owns(job_id)
+                or job_id not in self.driver.active):
             return
         try:
             batch = decode(TrialOutcomes, sample.payload.to_bytes())
         except WireError as exc:
-            log.warning("dropped a malformed result batch on %s: %s", sample.key_expr, exc)
+            self.warn.warn(f"dropped malformed result batches on {sample.key_expr}", f": {exc}")
             return
         trace.mark("orchestrator.decoded")
         if batch.job_id != job_id:
-            log.warning("dropped a result batch for %s put on %s", batch.job_id, sample.key_expr)
+            self.warn.warn(f"dropped result batches of another job put on {sample.key_expr}",
+                           f"; the last of {batch.job_id[:80]!r}")
             return
         self.driver.offer(batch.outcomes)
 

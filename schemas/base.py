@@ -7,14 +7,19 @@ from typing import Annotated
 from pydantic import AllowInfNan, BaseModel, ConfigDict, Field
 
 Finite = Annotated[float, AllowInfNan(False)]
-"""A float that rejects NaN and infinities at the wire, checked inside pydantic-core (a Python
-validator per float was a quarter of decoding a batch of leases)."""
+"""A float that rejects NaN and infinities, checked inside pydantic-core (a Python validator
+per float was a quarter of decoding a batch of leases). Every float of a `Wire` model is
+finite by that model's config as well; the fields marked Finite were the ones checked before
+the config was."""
 
 
 class Wire(BaseModel):
-    """A message on the bus: unknown fields are refused so typos are caught, not ignored."""
+    """A message on the bus: unknown fields are refused so typos are caught, not ignored, and
+    no float anywhere in it (nested lists and dicts, an integer too large for a float) may be
+    NaN or infinite, which JSON cannot carry: a model holding one would be written with null
+    there, and that no longer reads back."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class Envelope(Wire):

@@ -6,6 +6,7 @@ import functools
 import json
 import math
 import re
+import sys
 from typing import Any, TypeVar
 
 from pydantic import BaseModel, TypeAdapter, ValidationError
@@ -17,6 +18,12 @@ T = TypeVar("T")
 MAX_PAYLOAD_BYTES = 1 << 20
 """Refuse any single message over 1 MiB: nothing Dexlab sends legitimately is that large."""
 
+_FLOAT_MAX = sys.float_info.max
+_RETRY = frozenset({"json_invalid", "finite_number"})
+"""Fast-path failures that the parsed payload explains better: JSON that only Python's parser
+reads (NaN), and a number no float holds (an integer of 309+ digits: the spelling scan does
+not look for those), whose field is then named as the payload spells it."""
+
 
 class WireError(Exception):
     """Raised when a payload cannot become a model; carries the `Error` to reply with."""
@@ -27,11 +34,13 @@ class WireError(Exception):
 
 
 def _non_finite(data: Any) -> str | None:
-    """The dotted path of the first NaN or infinity in parsed JSON (json reads `NaN`, `1e999`)."""
+    """The dotted path of the first NaN, infinity or integer too large for a float in parsed
+    JSON (json reads `NaN` and `1e999` as floats, a 400-digit integer as an int)."""
     todo: list[tuple[Any, str]] = [(data, "")]
     while todo:
         value, path = todo.pop()
-        if isinstance(value, float) and not math.isfinite(value):
+        if ((isinstance(value, float) and not math.isfinite(value))
+                or (type(value) is int and abs(value) > _FLOAT_MAX)):
             return path or "payload"
         if isinstance(value, dict | list):
             items = value.items() if isinstance(value, dict) else enumerate(value)
@@ -93,8 +102,9 @@ def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
     """Validate `payload` (JSON) as `target`, or raise `WireError` with a precise `Error`.
 
     A payload with no token that could be a non-finite number goes straight to pydantic's JSON
-    validator (the hot path: trial batches); any other is parsed first and searched for NaN and
-    infinities, so the error names the field that holds one.
+    validator (the hot path: trial batches), which refuses a non-finite float anywhere in a
+    `Wire` model; any other, and one refused that way, is parsed and searched for NaN,
+    infinities and integers too large for a float, so the error names the field as sent.
     """
     if payload is None or len(payload) == 0:
         raise WireError(Error(code=ErrorCode.BAD_JSON, message="empty payload: send a JSON object"))
@@ -106,7 +116,7 @@ def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
         try:
             return adapter.validate_json(payload)
         except ValidationError as exc:
-            if not any(e["type"] == "json_invalid" for e in exc.errors()):
+            if not any(e["type"] in _RETRY for e in exc.errors()):
                 raise WireError(Error.from_validation(exc, adapter)) from None
         except (ValueError, TypeError, RecursionError) as exc:
             raise WireError(Error(code=ErrorCode.INVALID, message=str(exc)[:500])) from None
@@ -120,7 +130,8 @@ def decode(target: type[T] | TypeAdapter[T], payload: bytes | None,
     bad = _non_finite(data)
     if bad is not None:
         raise WireError(Error(code=ErrorCode.INVALID, field=bad,
-                              message=f"{bad}: must be a finite number (got NaN or infinity)"))
+                              message=f"{bad}: must be a finite number (got NaN, infinity "
+                                      "or a number too large for a float)"))
     try:
         return adapter.validate_python(data)
     except ValidationError as exc:

@@ -24,6 +24,14 @@ class ErrorCode(StrEnum):
     INTERNAL = "internal"
 
 
+NEWER_DATA = "newer_data"
+"""The pydantic error type of a field that says its data is of a newer version than this
+Dexlab reads (schemas.versions)."""
+
+_RANK = {NEWER_DATA: 0, "extra_forbidden": 1}
+"""Which of a validation error's problems is named first."""
+
+
 class Error(Wire):
     """A structured failure: a code, a sentence a person can act on, and the offending field."""
 
@@ -33,11 +41,15 @@ class Error(Wire):
 
     @classmethod
     def from_validation(cls, exc: ValidationError, target: Any = None) -> Error:
-        """Name the first failing field of a pydantic validation error, an unknown field first
-        (a misspelt name also leaves the real one missing); with the validated `target` (a model
-        or TypeAdapter) an unknown field gets the nearest valid name as a suggestion."""
-        errors = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")
+        """Name the first failing field of a pydantic validation error: data of a newer
+        version first (what else fails is that version's layout, so that is all it says), then
+        an unknown field (a misspelt name also leaves the real one missing); with the validated
+        `target` (a model or TypeAdapter) an unknown field gets the nearest valid name as a
+        suggestion."""
+        errors = sorted(exc.errors(), key=lambda e: _RANK.get(e["type"], len(_RANK)))
         first = errors[0]
+        if first["type"] == NEWER_DATA:
+            errors = [first]
         loc = ".".join(str(p) for p in first.get("loc", ()))
         problem = first["msg"]
         if first["type"] == "extra_forbidden":

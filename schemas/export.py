@@ -7,7 +7,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, TypeAdapter
 
-from schemas import errors, jobs, store, trials
+from schemas import errors, jobs, records, store, trials
 
 
 def models() -> dict[str, type[BaseModel] | TypeAdapter]:
@@ -20,7 +20,7 @@ def models() -> dict[str, type[BaseModel] | TypeAdapter]:
         "LookupQuery": store.LOOKUP_QUERY,
         "LookupAnswer": store.LOOKUP_ANSWER,
     }
-    for module in (errors, jobs, store, trials):
+    for module in (errors, jobs, records, store, trials):
         for name, obj in vars(module).items():
             if (isinstance(obj, type) and issubclass(obj, BaseModel) and obj is not BaseModel
                     and obj.__module__ == module.__name__):

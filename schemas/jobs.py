@@ -28,10 +28,15 @@ class JobState(StrEnum):
     DONE = "done"
     FAILED = "failed"
     CANCELLED = "cancelled"
+    REFUSED_NEWER = "refused_newer"
+    """Written by a newer Dexlab than the orchestrator's: shown, never stored (the row keeps
+    its state, so that Dexlab resumes it) and not run here."""
 
     @property
     def final(self) -> bool:
-        return self in (JobState.DONE, JobState.FAILED, JobState.CANCELLED)
+        """Whether this orchestrator will change the job no more (a refused one it leaves)."""
+        return self in (JobState.DONE, JobState.FAILED, JobState.CANCELLED,
+                        JobState.REFUSED_NEWER)
 
 
 class Progress(Wire):

@@ -35,6 +35,11 @@ class Keys:
     def job_cancel(self, job_id: str) -> str:
         return self._k("jobs", job_id, "cancel")
 
+    def job_trials(self, job_id: str) -> str:
+        """Where the recorder asks the job's orchestrator shard which of some trial ids the
+        job issued (`IssuedQuery`, answered `IssuedReply` from its database)."""
+        return self._k("jobs", job_id, "trials")
+
     @property
     def all_job_events(self) -> str:
         return self._k("jobs", "*", "events")
@@ -57,6 +62,12 @@ class Keys:
         """Where workers put the same batches whole, recordings included, for the recorder and
         live views."""
         return self._k("trials", job_id, "recordings")
+
+    def recording_acks(self, worker_id: str) -> str:
+        """Where a recorder acknowledges a worker's recording batches (`RecordingAcks`) once
+        they are written out: the worker keeps each batch (to put again when a recorder comes
+        back) until then."""
+        return self._k("recorder", "acks", worker_id)
 
     @property
     def all_trial_requests(self) -> str:
@@ -82,9 +93,28 @@ class Keys:
         """Liveliness token of a running service (orchestrator, store, recorder)."""
         return self._k("services", name, instance)
 
+    # recordings: every recorder shard lists and serves the files it wrote
+    @property
+    def records_list(self) -> str:
+        """Where every recorder answers which segment files of some jobs it holds
+        (`RecordsQuery`, answered `RecordsList`)."""
+        return self._k("records", "list")
+
+    def records_read(self, recorder: str) -> str:
+        """Where one recorder instance answers a chunk of one of its files (`RecordRead`,
+        answered `RecordChunk`)."""
+        return self._k("records", recorder, "read")
+
     # store: one queryable per query kind
     def store(self, op: str) -> str:
         return self._k("store", op)
+
+    @staticmethod
+    def is_concrete(key: str) -> bool:
+        """Whether `key` names one key, not a set: no `*`, `**` or `$*` chunk. A wildcard put
+        or query reaches every matching subscriber or queryable, so services act only on
+        concrete keys."""
+        return "*" not in key and "$" not in key
 
     @staticmethod
     def last(key: str, n: int = 1) -> str:

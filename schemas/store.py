@@ -5,11 +5,12 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from pydantic import Field, TypeAdapter, field_validator
+from pydantic_core import PydanticCustomError
 
 from schemas.base import Wire
 from schemas.codec import MAX_PAYLOAD_BYTES
 from schemas.dmp import DmpPrimitiveData, DmpRolloutAnswer, DmpRolloutQuery
-from schemas.errors import Error
+from schemas.errors import NEWER_DATA, Error
 from schemas.es import (
     EsCombineAnswer,
     EsCombineQuery,
@@ -72,8 +73,11 @@ class Primitive(Wire):
     @field_validator("schema_version")
     @classmethod
     def _not_newer(cls, v: int) -> int:
+        """Refuse a newer primitive naming both versions (and before any field its layout
+        added is called unknown: `Error.from_validation` names this one alone)."""
         if v > PRIMITIVE_VERSION:
-            raise ValueError(str(NewerDataError("this primitive", v, PRIMITIVE_VERSION)))
+            message = str(NewerDataError("this primitive", v, PRIMITIVE_VERSION))
+            raise PydanticCustomError(NEWER_DATA, "{message}", {"message": message})
         return v
 
     @property

@@ -88,6 +88,9 @@ class TrialOutcomes(Envelope):
 
     job_id: str = Field(min_length=1, max_length=128)
     outcomes: list[TrialOutcome] = Field(min_length=1, max_length=MAX_BATCH)
+    batch: str | None = Field(None, max_length=64, description="The worker's name for this "
+                              "batch, unique among its batches: the recorder acknowledges it "
+                              "by this name (`RecordingAcks`) once it is written.")
 
     @model_validator(mode="after")
     def _one_job(self) -> TrialOutcomes:
@@ -110,3 +113,25 @@ class IssuedTrials(Wire):
 
     job_id: str
     trials: list[IssuedTrial] = Field(min_length=1, max_length=100_000)
+
+
+class IssuedQuery(Wire):
+    """The recorder asking `jobs/{id}/trials` which of these trial ids the job issued: results
+    it holds whose request announcement it never saw (it was down, or the result came first)."""
+
+    trial_ids: list[str] = Field(min_length=1, max_length=MAX_BATCH)
+
+
+class IssuedReply(Wire):
+    """The orchestrator's answer to an `IssuedQuery`: those of the ids its job issued, with
+    their requests as announced; an id left out was never issued."""
+
+    job_id: str
+    trials: list[IssuedTrial] = Field(default_factory=list, max_length=MAX_BATCH)
+
+
+class RecordingAcks(Wire):
+    """What a recorder puts on `recorder/acks/{worker}` once it wrote a worker's recording
+    batches to its files (or found them nothing to write): the worker forgets them."""
+
+    batches: list[str] = Field(min_length=1, max_length=MAX_BATCH)

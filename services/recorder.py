@@ -11,9 +11,16 @@ counted; `publish_time` keeps when the recorder received it); each file holds th
 and seed and, once it ended, its outcome as metadata, and the MJCF of every scene shown as an
 attachment.
 A job id is recorded only once the orchestrator confirms it (a verifier thread asks `jobs/{id}`),
-so forged ids open nothing. At most `max_open` files are open: an idle or least recently used one
-is finished and the job's next message starts `<job>.partN.mcap`. Open files are flushed every
+so forged ids open nothing; a result only of a trial the job issued (`services.issued`: a
+result whose request was not seen is held, then the orchestrator is asked), and each trial's
+attempt once. Once a batch of results is written out (or found nothing to write), its worker
+is acknowledged (`recorder/acks/{worker}`): workers keep their batches until then and put them
+again when a recorder comes back, so none is lost while the recorder is down.
+At most `max_open` files are open: an idle or least recently used one is finished and the
+job's next message starts `<job>.partN.mcap`. Open files are flushed every
 `flush_s` so a crash keeps most of the record (FACTS.md: unfinished files need `NonSeekingReader`).
+Each recorder also lists and serves the files it wrote on the bus (`services.records_api`), for
+dashboards elsewhere.
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ import uuid
 from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable
 from contextlib import suppress
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from functools import cache
 from pathlib import Path
@@ -43,14 +50,24 @@ from pydantic import BaseModel
 
 from bus import BusTimeout, DexlabError, open_service_session, request, wait_for_signal
 from bus.shards import Shard
-from schemas.codec import WireError, decode
+from bus.throttle import Throttle
+from schemas.codec import WireError, decode, encode
 from schemas.errors import Error, ErrorCode
 from schemas.export import json_schema
 from schemas.jobs import JobEvent, JobStatus
 from schemas.keys import Keys
-from schemas.trials import IssuedTrial, IssuedTrials, TrialOutcome, TrialOutcomes
+from schemas.trials import (
+    MAX_BATCH,
+    IssuedReply,
+    IssuedTrial,
+    IssuedTrials,
+    RecordingAcks,
+    TrialOutcome,
+    TrialOutcomes,
+)
 from schemas.versions import RECORDING_VERSION, NewerDataError
 from services import foxglove_frames as fx
+from services.issued import Ack, Held, IssuedAsker, JobTrials, Ledgers, ack_of, read_back
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +128,20 @@ class Limits:
     views: int = 1024
     """Jobs whose time base and scenes are kept (the latest written); a job forgotten and seen
     again starts its clock anew."""
+    early_s: float = 0.5
+    """A result whose trial's request was not seen waits at least this long for it (the
+    orchestrator announces trials after its commit; a fast trial's result may come first)
+    before the orchestrator is asked whether the job issued it."""
+    held_results: int = 50_000
+    """Results held for all jobs until their trials' requests are known; more are dropped
+    unacknowledged (their workers put them again)."""
+    held_results_bytes: int = 32 << 20
+    """The same bound in payload bytes."""
+    ledgers: int = 4096
+    """Jobs whose issued and recorded trials are remembered (the latest used); a forgotten
+    job's are read back from its files when it is seen again."""
+    ledger_trials: int = 2_000_000
+    """Issued trial ids and recorded (trial, attempt) pairs remembered for all those jobs."""
 
 
 class Verdict(Enum):
@@ -135,6 +166,10 @@ class Stats:
     malformed: int
     unannounced: int
     written: int
+    forged: int = 0
+    """Results of trials their job never issued (the orchestrator said so): not written."""
+    duplicates: int = 0
+    """Results of a (trial, attempt) already recorded (a batch put again): written once."""
 
 
 @dataclass(slots=True)
@@ -147,6 +182,8 @@ class _Batch:
     """Unix ns: each message's publish time."""
     size: int
     final: bool = False
+    ack: Ack | None = None
+    """Whom to acknowledge once its results are written (a named batch of results)."""
 
 
 @dataclass
@@ -196,24 +233,6 @@ class _Recent:
 
     def __len__(self) -> int:
         return len(self._items)
-
-
-class _Throttled:
-    """Warnings said at most once per `every_s` each, with how often they happened meanwhile:
-    a flood of hostile samples must not become a flood of log lines."""
-
-    def __init__(self, every_s: float = 10.0) -> None:
-        self.every_s = every_s
-        self._next: dict[str, float] = {}
-        self._count: dict[str, int] = {}
-
-    def warn(self, what: str, detail: str = "", exc_info: bool = False) -> None:
-        count = self._count[what] = self._count.get(what, 0) + 1
-        now = time.monotonic()
-        if now >= self._next.get(what, 0.0):
-            self._next[what], self._count[what] = now + self.every_s, 0
-            log.warning("recorder %s (%d time%s)%s", what, count, "s" * (count > 1), detail,
-                        exc_info=exc_info)
 
 
 _Sample = tuple[str, str, bytes, int]
@@ -371,6 +390,14 @@ class Recorder:
         self._inbox = _Inbox(lim.queue_samples, lim.queue_bytes)
         self._verdicts: deque[tuple[str, Verdict, JobStatus | None]] = deque()
         self._verifier = _Verifier(session, self.keys, lim, self._on_verdict)
+        self._ledgers = Ledgers(lim.ledgers, lim.ledger_trials)
+        """Each job's issued and recorded trials, and its results held for their requests."""
+        self._answers: deque[tuple[str, list[str], IssuedReply | None]] = deque()
+        self._asker = IssuedAsker(session, self.keys, lim.verify_timeout_s, lim.verify_tries,
+                                  lim.retry_s, self._on_answer)
+        self._owed: dict[str, list[Ack]] = {}
+        """Acknowledgements due once each job's file is flushed, by job."""
+        self._forged = self._duplicates = 0
         self._segments: OrderedDict[str, _Segment] = OrderedDict()
         """Open files by job, least recently written first."""
         self._held: dict[str, _Held] = {}
@@ -387,7 +414,7 @@ class Recorder:
         self._scenes = fx.SceneLibrary()
         self._peak_open = 0
         self._processed = self._malformed = self._unannounced = self._written = 0
-        self._warn = _Throttled()
+        self._warn = Throttle(log)
         self._apis = {Keys.last(self.keys.submit), Keys.last(self.keys.jobs_list)}
         """`jobs/{id}` names another API for these ids: they are never asked about."""
         self._stopping = threading.Event()
@@ -410,7 +437,8 @@ class Recorder:
         """What happened to the samples so far."""
         return Stats(received=self._inbox.accepted, queue_full=self._inbox.refused,
                      processed=self._processed, malformed=self._malformed,
-                     unannounced=self._unannounced, written=self._written)
+                     unannounced=self._unannounced, written=self._written,
+                     forged=self._forged, duplicates=self._duplicates)
 
     def sizes(self) -> dict[str, int]:
         """How much each bounded structure holds now (see `Limits`)."""
@@ -418,21 +446,27 @@ class Recorder:
                 "verifying": len(self._held), "held_bytes": self._held_bytes,
                 "finishing": len(self._finishing),
                 "known": len(self._known), "unknown": len(self._unknown),
-                "closed": len(self._closed)}
+                "closed": len(self._closed), "ledgers": len(self._ledgers),
+                "held_results": self._ledgers.totals.trials}
 
     # lifetime -----------------------------------------------------------------------------
     def start(self) -> Recorder:
-        """Start the threads, then subscribe and announce the recorder's liveliness token."""
+        """Start the threads, then subscribe and announce the recorder's liveliness token, then
+        serve its files (`services.records_api`, which reads them with `segments`)."""
+        from services.records_api import RecordsApi
+
         k = self.keys
+        instance = f"{self.shard.name}-{uuid.uuid4().hex[:8]}"
         self._verifier.start()
+        self._asker.start()
         self._thread.start()
-        self._decls = [
-            self.session.liveliness().declare_token(k.service(
-                "recorder", f"{self.shard.name}-{uuid.uuid4().hex[:8]}")),
+        self._decls = [  # the token last: workers put their kept batches again when it appears
             self.session.declare_subscriber(k.all_trial_requests, self._sub("request")),
             self.session.declare_subscriber(k.all_trial_recordings, self._sub("result")),
             self.session.declare_subscriber(k.all_job_events, self._sub("event")),
+            self.session.liveliness().declare_token(k.service("recorder", instance)),
         ]
+        self._decls += RecordsApi(self.dir, instance).serve(self.session, k)
         return self
 
     def stop(self) -> None:
@@ -440,9 +474,11 @@ class Recorder:
         for d in self._decls:
             d.undeclare()
         self._verifier.stop()
+        self._asker.stop()
         self._stopping.set()
         self._inbox.wake()
         self._thread.join()
+        self._warn.flush()
 
     def _sub(self, channel: str) -> Callable[[zenoh.Sample], None]:
         """A subscriber callback that only queues the sample (of a job this shard owns): zenoh's
@@ -451,7 +487,8 @@ class Recorder:
 
         def on_sample(sample: zenoh.Sample) -> None:
             key = str(sample.key_expr)
-            if shard.count > 1 and not shard.owns(Keys.last(key, 2)):
+            if not Keys.is_concrete(key) or (shard.count > 1
+                                             and not shard.owns(Keys.last(key, 2))):
                 return
             if not put((channel, key, sample.payload.to_bytes(), time.time_ns())):
                 self._warn.warn("dropped samples: its queue is full")
@@ -460,6 +497,11 @@ class Recorder:
     def _on_verdict(self, job_id: str, verdict: Verdict, status: JobStatus | None) -> None:
         """Hand a verdict to the writer thread, which owns every file and buffer."""
         self._verdicts.append((job_id, verdict, status))
+        self._inbox.wake()
+
+    def _on_answer(self, job_id: str, asked: list[str], reply: IssuedReply | None) -> None:
+        """Hand the orchestrator's word on held trial ids to the writer thread."""
+        self._answers.append((job_id, asked, reply))
         self._inbox.wake()
 
     # the writer thread --------------------------------------------------------------------
@@ -474,6 +516,8 @@ class Recorder:
                 samples += self._inbox.take(0.0)
             while self._verdicts:
                 self._settle(*self._verdicts.popleft())
+            while self._answers:
+                self._answered(*self._answers.popleft())
             for sample in samples:
                 self.ingest(*sample)
             if stopping and not samples:
@@ -486,6 +530,7 @@ class Recorder:
             log.info("recorder stopped while asking about %d job ids; their %d bytes are dropped",
                      len(self._held), self._held_bytes)
         self.finish()
+        self._acknowledge()
 
     # replaying captured samples, without the bus or the threads ---------------------------
     def confirm(self, job_id: str, status: JobStatus | None) -> None:
@@ -503,12 +548,15 @@ class Recorder:
         counted as processed once that is done (its other counters already tell what)."""
         try:
             job_id = Keys.last(key, 2)  # trials/{job}/..., jobs/{job}/events
+            if job_id in self._closed and channel == "result" and job_id in self._ledgers:
+                self._straggler(job_id, self._split(channel, job_id, payload, log_time))
+                return
             if job_id in self._closed or job_id in self._unknown:
                 self._unannounced += 1
                 return
             batch = self._split(channel, job_id, payload, log_time)
             if job_id in self._known:
-                self._write(job_id, batch)
+                self._admit(job_id, batch)
             else:
                 self._hold(job_id, batch)
         except WireError as exc:
@@ -533,8 +581,9 @@ class Recorder:
             raise _refuse(f"job_id: {message.job_id[:40]!r} published on the key of {job_id!r}")
         if channel == "event":
             return _Batch(channel, [message], log_time, len(payload), final=message.state.final)
-        items = message.trials if channel == "request" else message.outcomes
-        return _Batch(channel, items, log_time, len(payload))
+        if channel == "request":
+            return _Batch(channel, message.trials, log_time, len(payload))
+        return _Batch(channel, message.outcomes, log_time, len(payload), ack=ack_of(message))
 
     def _hold(self, job_id: str, batch: _Batch) -> None:
         """Keep a batch of a job id not yet confirmed, asking the orchestrator about it first."""
@@ -566,7 +615,7 @@ class Recorder:
             self._view(job_id).status = status
             for batch in held.batches:
                 try:
-                    self._write(job_id, batch)
+                    self._admit(job_id, batch)
                 except Exception:
                     self._failed(f"a held batch of {job_id!r}")
             return
@@ -576,6 +625,136 @@ class Recorder:
         said = "does not know" if verdict is Verdict.UNKNOWN else "did not answer about"
         self._warn.warn(f"dropped samples of job ids the orchestrator {said}",
                         f"; the last {job_id!r}")
+
+    # which trials a job issued, and acknowledgements ----------------------------------------
+    def _trials(self, job_id: str) -> JobTrials:
+        """What is known of the job's trials; a job new to this recorder (or forgotten) first
+        reads back what its files already hold (a restarted recorder's predecessor's)."""
+        trials = self._ledgers.get(job_id)
+        if trials is not None:
+            return trials
+        trials = self._ledgers.add(job_id)
+        if (self.dir / f"{job_id}.mcap").exists():
+            seg = self._segments.get(job_id)
+            if seg is not None and seg.dirty:  # what it holds is read back from the file
+                seg.writer.flush()
+                seg.dirty = False
+            issued, shown, recorded = read_back(segments(job_id, self.dir),
+                                                CHANNELS["request"][0], CHANNELS["result"][0])
+            trials.issued.update(issued)
+            trials.recorded |= recorded
+            self._view(job_id).requests(shown)
+        return trials
+
+    def _admit(self, job_id: str, batch: _Batch) -> None:
+        """Write a confirmed job's batch: requests not recorded yet, results only of trials the
+        job issued and not recorded yet (those whose request is not known yet are held)."""
+        if batch.channel == "event":
+            self._write(job_id, batch)
+            return
+        trials = self._trials(job_id)
+        if batch.channel == "request":
+            self._issue(job_id, trials, batch.items, batch.received)
+            return
+        fresh, unknown, duplicates = trials.take(batch.items)
+        self._duplicates += duplicates
+        if fresh:
+            self._write(job_id, replace(batch, items=fresh))
+        if not unknown:
+            self._owe(job_id, batch.ack)
+            return
+        lim, totals = self.limits, self._ledgers.totals
+        size = batch.size * len(unknown) // len(batch.items)
+        if (totals.trials + len(unknown) > lim.held_results
+                or totals.bytes + size > lim.held_results_bytes):
+            self._unannounced += len(unknown)
+            self._warn.warn("dropped results waiting for their requests: the buffer is full",
+                            f"; the last of {job_id!r}")
+            return
+        trials.hold(Held(unknown, batch.received, size, batch.ack, time.monotonic()))
+
+    def _issue(self, job_id: str, trials: JobTrials, issued: list[IssuedTrial],
+               received: int) -> None:
+        """Write the requests of trials new to the job, then the held results they answer."""
+        new = trials.issue(issued)
+        if new:
+            self._write(job_id, _Batch("request", new, received, 0))
+        if not trials.held:
+            return
+        out, acks, duplicates = trials.release()
+        self._duplicates += duplicates
+        for h in out:
+            self._write(job_id, _Batch("result", h.items, h.received, 0))
+        for ack in acks:
+            self._owe(job_id, ack)
+
+    def _straggler(self, job_id: str, batch: _Batch) -> None:
+        """Results of a job already finished: not written, but a batch put again whose
+        results are all recorded is acknowledged (its first acknowledgement was lost)."""
+        trials = self._ledgers.get(job_id)
+        if trials is not None and trials.all_recorded(batch.items):
+            self._duplicates += len(batch.items)
+            self._owe(job_id, batch.ack)
+        else:
+            self._unannounced += 1
+
+    def _ask_held(self, now: float) -> None:
+        """Ask the orchestrator about the held results of each job held `early_s` or longer
+        (one question per job at a time)."""
+        for job_id, trials in self._ledgers.holding():
+            oldest = trials.oldest()
+            if not trials.asking and oldest is not None and now - oldest >= self.limits.early_s:
+                trials.asking = True
+                self._asker.ask(job_id, trials.held_ids(MAX_BATCH))
+
+    def _answered(self, job_id: str, asked: list[str], reply: IssuedReply | None) -> None:
+        """Write what the job issued of the asked ids (requests, then their results); drop
+        the rest, counted as forged, or, when nobody answered, unacknowledged."""
+        trials = self._ledgers.get(job_id)
+        if trials is None:  # forgotten meanwhile, and its held results with it
+            return
+        trials.asking = False
+        if job_id in self._closed:  # finished meanwhile: its file opens no further segment
+            self._unannounced += trials.clear()
+            return
+        ids = set(asked)
+        if reply is not None:
+            self._issue(job_id, trials, [t for t in reply.trials if t.trial_id in ids],
+                        time.time_ns())
+        dropped, acks = trials.drop(ids, forged=reply is not None)
+        for ack in acks:
+            self._owe(job_id, ack)
+        if not dropped:
+            return
+        if reply is None:
+            self._unannounced += dropped
+            self._warn.warn("dropped results the orchestrator did not confirm (not answered)",
+                            f"; the last of {job_id!r}")
+            return
+        self._forged += dropped
+        self._warn.warn(f"dropped results of trials job {job_id!r} never issued",
+                        f": {dropped} now, {trials.forged} in all")
+
+    def _owe(self, job_id: str, ack: Ack | None) -> None:
+        """Acknowledge a batch once the job's file is flushed (at the next tick)."""
+        if ack is not None:
+            self._owed.setdefault(job_id, []).append(ack)
+
+    def _acknowledge(self) -> None:
+        """Tell each worker which of its batches are written out (after the tick's flush)."""
+        by_worker: dict[str, list[str]] = {}
+        for acks in self._owed.values():
+            for worker, name in acks:
+                by_worker.setdefault(worker, []).append(name)
+        self._owed.clear()
+        for worker, names in by_worker.items():
+            for i in range(0, len(names), MAX_BATCH):
+                try:
+                    self.session.put(self.keys.recording_acks(worker),
+                                     encode(RecordingAcks(batches=names[i:i + MAX_BATCH])),
+                                     congestion_control=zenoh.CongestionControl.BLOCK)
+                except Exception:  # the session closing: the worker puts them again
+                    self._failed(f"acknowledging batches of {worker[:100]!r}")
 
     def _view(self, job_id: str) -> fx.JobView:
         """The job's time base and scenes (a new one if forgotten), as the most recent."""
@@ -680,6 +859,7 @@ class Recorder:
             seg.file.close()
         except Exception:
             self._failed(f"finishing {seg.path}")
+            self._owed.pop(job_id, None)  # not written out: its workers put it again
             with suppress(OSError):
                 seg.file.close()
 
@@ -702,7 +882,14 @@ class Recorder:
                     seg.dirty = False
                 except Exception:
                     self._failed(f"flushing {seg.path}")
+                    self._owed.pop(job_id, None)  # not written out: its workers put it again
                     self._close(job_id)
+        self._ask_held(now)
+        dropped = self._ledgers.trim()
+        if dropped:
+            self._unannounced += dropped
+            self._warn.warn("dropped held results of jobs it had to forget")
+        self._acknowledge()
 
 
 _SEGMENT = re.compile(r"(?P<job>.+?)(?:\.part(?P<n>\d+))?\.mcap")

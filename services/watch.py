@@ -20,6 +20,7 @@ import zenoh
 from foxglove.websocket import Capability
 
 from bus import DexlabError, open_session, request, wait_for_signal
+from bus.throttle import Throttle
 from schemas.codec import WireError, decode
 from schemas.errors import Error, ErrorCode
 from schemas.jobs import JobStatus
@@ -49,6 +50,8 @@ class Watch:
         self._thread = threading.Thread(target=self._run, name="watch", daemon=True)
         self._stopping = threading.Event()
         self._subs: list[Any] = []
+        self.warn = Throttle(log)
+        """What it logs per sample, once per key and interval with a count."""
         self.published = 0
         """Foxglove messages logged so far."""
 
@@ -74,13 +77,16 @@ class Watch:
         self._inbox.put(None)
         self._thread.join()
         self.server.stop()
+        self.warn.flush()
 
     def _on(self, channel: str) -> Any:
         def on_sample(sample: zenoh.Sample) -> None:
+            if not Keys.is_concrete(str(sample.key_expr)):
+                return  # a wildcard put is no job's own
             try:
                 self._inbox.put_nowait((channel, sample.payload.to_bytes()))
             except queue.Full:
-                log.warning("watch is behind: a %s sample was dropped", channel)
+                self.warn.warn(f"watch is behind: dropped {channel} samples")
         return on_sample
 
     def _run(self) -> None:
@@ -88,9 +94,9 @@ class Watch:
             try:
                 self._show(*item)
             except WireError as exc:
-                log.warning("watch dropped a malformed %s sample: %s", item[0], exc)
+                self.warn.warn(f"watch dropped malformed {item[0]} samples", f": {exc}")
             except Exception:  # a bad scene must not end the stream
-                log.exception("watch could not show a %s sample", item[0])
+                self.warn.error(f"watch could not show {item[0]} samples", exc_info=True)
 
     def _show(self, channel: str, payload: bytes) -> None:
         """Convert one sample and log what it shows, then move the clients' clock."""
@@ -110,7 +116,8 @@ class Watch:
                 failures = self.view.failures
                 t, out = self.view.outcome(outcome)
                 if self.view.failures > failures:
-                    log.warning("watch could not show %s", self.view.last_failure)
+                    self.warn.warn("watch could not show trials",
+                                   f"; the last: {self.view.last_failure}")
                 self._log(topic, t, outcome.model_dump_json(exclude=WITHOUT_RECORDING).encode())
                 shown += out
         for out in shown:

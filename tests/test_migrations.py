@@ -13,8 +13,9 @@ import pytest
 from orchestrator.jobdb import JobDB
 from orchestrator.learners.es import EsTableLearner
 from orchestrator.migrations import migrate_checkpoint, migrate_spec, unversioned_version
+from schemas.codec import WireError, decode
 from schemas.es import EsGoal, EsPrimitiveData, EsTableJob, ObjectSpec, OptimizerSpec, WarmStart
-from schemas.store import Primitive, Provenance
+from schemas.store import Primitive, Provenance, PutManyQuery
 from schemas.versions import CHECKPOINT_VERSION, PRIMITIVE_VERSION, NewerDataError
 from services.store.db import PrimitiveDB
 from services.store.migrations import migrate_primitive
@@ -127,6 +128,15 @@ def test_a_primitive_claiming_a_newer_version_is_refused_at_the_wire() -> None:
     with pytest.raises(ValueError, match="schema_version") as err:
         Primitive.model_validate(body)
     assert "upgrade Dexlab" in str(err.value)
+    # with fields of its own layout too, it is the version that is named, not a field
+    body = {**body, "lineage": [], "data": {**body["data"], "contact_map": [1.0]}}
+    with pytest.raises(WireError) as wire:
+        decode(PutManyQuery, json.dumps({"primitives": [body]}).encode())
+    assert wire.value.error.field == "primitives.0.schema_version"
+    assert wire.value.error.message == (
+        f"primitives.0.schema_version: this primitive was written with data version "
+        f"{PRIMITIVE_VERSION + 1}; this Dexlab reads versions up to {PRIMITIVE_VERSION}: "
+        "upgrade Dexlab to use it (nothing was changed or deleted)")
 
 
 def test_the_job_database_of_release_1_opens_with_unrecorded_versions(tmp_path: Path) -> None:

@@ -64,10 +64,27 @@ def test_a_result_counts_once_and_only_from_the_live_lease():
 def test_after_a_restart_the_last_recorded_attempt_counts():
     s = Scheduler()
     s.add_job("j", lease_s=30.0)
-    s.add("j", [("t", "k", "{}")], attempts={"t": 3})
+    s.add("j", [("t", "k", "{}")], attempts={"t": 3}, holders={"t": "w-old"})
     assert s.accept("j", "t", "w-old", 2) is None
+    assert s.accept("j", "t", "w-forger", 3) is None  # the attempt, but not its worker
     assert s.accept("j", "t", "w-old", 3) == "k"
     assert s.queued_total() == 0 and s.lease("w", {"k"}, 1, 0.0) == []
+
+
+def test_results_count_only_from_a_granted_lease():
+    """Forged results for queued, leased-elsewhere, finished and unknown trials count nothing."""
+    s = Scheduler()
+    s.add_job("j", lease_s=30.0)
+    s.add("j", [(f"t{i}", "k", "{}") for i in range(4)])
+    assert all(s.accept("j", f"t{i}", "w1", a) is None for i in range(4) for a in (0, 1, 2))
+    (g,) = s.lease("w1", {"k"}, 1, 0.0)
+    assert s.accept("j", g.trial_id, "w-forger", g.attempt) is None  # leased elsewhere
+    assert s.accept("j", g.trial_id, "w1", g.attempt) == "k"
+    assert s.accept("j", g.trial_id, "w1", g.attempt) is None  # finished
+    assert s.accept("j", "t-unknown", "w1", 1) is None and s.accept("j-x", "t0", "w1", 1) is None
+    assert s.queued_total() == 3  # the queued trials are still to run
+    s.add("j", [("r", "k", "{}")], attempts={"r": 2})  # resumed, its worker not recorded
+    assert s.accept("j", "r", "w1", 2) is None
 
 
 def test_fair_share_counts_what_each_worker_already_holds():

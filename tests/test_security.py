@@ -26,7 +26,15 @@ from schemas.jobs import JobState
 from schemas.keys import Keys
 from schemas.store import Primitive, PutReply
 from schemas.trials import LeaseReply, LeaseRequest
-from services.security import ROLES, SecureProfile, access_control, init_profile
+from services.router import open_router
+from services.security import (
+    ROLES,
+    SecureProfile,
+    access_control,
+    grant_table,
+    init_profile,
+    rotate,
+)
 from services.stack import Stack
 from tests.conftest import free_port
 from tests.test_store import es_primitive
@@ -129,9 +137,10 @@ def test_only_workers_may_take_leases_or_post_results(secure_stack, profile):
     with as_role(secure_stack, profile, "worker") as s:
         assert isinstance(request(s, keys.lease, ask, LeaseReply), LeaseReply)
     seen: list[bytes] = []
-    with as_role(secure_stack, profile, "recorder") as rec:
-        subs = [rec.declare_subscriber(key, lambda sample: seen.append(sample.payload.to_bytes()))
-                for key in (keys.all_trial_results, keys.all_trial_recordings)]
+    with as_role(secure_stack, profile, "recorder") as rec, \
+            as_role(secure_stack, profile, "dashboard") as board:
+        subs = [s.declare_subscriber(key, lambda sample: seen.append(sample.payload.to_bytes()))
+                for s, key in ((board, keys.all_trial_results), (rec, keys.all_trial_recordings))]
         with as_role(secure_stack, profile, "client") as s:
             s.put(keys.trial_results("j-x"), b'{"forged": true}')
             s.put(keys.trial_recordings("j-x"), b'{"forged": "recording"}')
@@ -192,3 +201,52 @@ def test_compose_secure_profile_runs_every_role_on_its_config():
         assert svc["profiles"] == ["secure"]
         assert svc["command"][0] == role and "tls/router-secure:7447" in svc["command"]
         assert f"/secure/{role}.json5" in svc["command"]
+
+
+def test_rotating_a_password_or_the_certificates_locks_out_the_old_ones(tmp_path):
+    """`dexlab secure rotate`: after a router restart the rotated role's old config is refused,
+    its new one and every other role's config still work; new certificates refuse the old CA."""
+    profile = init_profile(tmp_path / "p", prefix=PREFIX)
+    old_worker = tmp_path / "old-worker.json5"
+    shutil.copy(profile.config("worker"), old_worker)
+    shutil.copy(profile.ca, tmp_path / "old-ca.pem")
+    out = subprocess.run([sys.executable, "-m", "dexlab", "secure", "rotate",
+                          str(profile.directory), "--role", "worker"],
+                         capture_output=True, text=True, check=True).stdout
+    assert str(profile.config("worker")) in out and str(profile.config("client")) not in out
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+
+    def opens(config: Path, overrides: dict | None = None, retry_s: float = 10.0) -> bool:
+        """Whether a session opens within `retry_s` (a service's config would retry for
+        ever; a refusal expected is given 1 s, which can only make it look refused)."""
+        try:
+            zenoh.open(make_config("client", [endpoint], config_file=config, overrides={
+                "connect/timeout_ms": int(retry_s * 1000), **(overrides or {})})).close()
+        except zenoh.ZError:
+            return False
+        return True
+
+    router = open_router([endpoint], profile.config("router"))
+    try:
+        assert not opens(old_worker, retry_s=1.0)
+        assert opens(profile.config("worker")) and opens(profile.config("client"))
+    finally:
+        router.close()
+    rotate(profile, [], certificates=True)
+    router = open_router([endpoint], profile.config("router"))
+    try:
+        assert opens(profile.config("worker"))
+        assert not opens(profile.config("worker"), {
+            "transport/link/tls/root_ca_certificate": str(tmp_path / "old-ca.pem")}, 1.0)
+    finally:
+        router.close()
+    bad = subprocess.run([sys.executable, "-m", "dexlab", "secure", "rotate",
+                          str(profile.directory), "--role", "intruder"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "no role 'intruder'" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_docs_secure_md_lists_exactly_the_grants_the_router_enforces():
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "secure.md").read_text()
+    assert grant_table() in doc

@@ -200,9 +200,12 @@ def test_lookups_during_writes_from_many_threads(tmp_path: Path) -> None:
     db.close()
 
 
-def test_only_the_orchestrator_may_put_many() -> None:
-    rule = next(r for r in access_control("p")["rules"] if r["id"] == "store-write")
-    assert "p/store/put_many" in rule["key_exprs"]
+def test_only_the_orchestrator_and_an_admin_may_put_many() -> None:
+    acl = access_control("p")
+    allowed = {r["id"] for r in acl["rules"] if r["permission"] == "allow"
+               and "query" in r["messages"] and "p/store/put_many" in r["key_exprs"]}
+    assert sorted(s for p in acl["policies"] if allowed & set(p["rules"])
+                  for s in p["subjects"]) == ["admin", "orchestrator"]
 
 
 def test_put_many_and_lookup_many_over_the_bus(stack_factory) -> None:

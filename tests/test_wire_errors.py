@@ -7,12 +7,14 @@ import random
 import re
 
 import pytest
+import zenoh
 
 from client import Client, DexlabError
 from schemas.base import Finite, Wire
-from schemas.codec import WireError, _suspect, decode
-from schemas.errors import ErrorCode
+from schemas.codec import WireError, _suspect, decode, encode
+from schemas.errors import Error, ErrorCode
 from schemas.es import EsPrimitiveJob
+from schemas.jobs import JobState
 
 BAD_PAYLOADS = [
     (b"not json at all", ErrorCode.BAD_JSON),
@@ -133,3 +135,26 @@ def test_the_suspect_scan_agrees_with_the_rule_on_random_text():
     for _ in range(50_000):
         payload = bytes(rng.choice(alphabet) for _ in range(rng.randint(1, 14)))
         assert _suspect(payload) == (_NON_FINITE_VALUE.search(payload) is not None), payload
+
+
+def test_a_wildcard_query_changes_nothing_and_every_queryable_it_reaches_refuses_it(dx):
+    """A query on a key expression that names a set (`*`, `**`, `$*`) reaches every matching
+    queryable: each refuses it naming `key_expr`, so no put, submit, cancel or lease happens."""
+    from tests.test_store import es_primitive
+
+    p, primitive = dx.keys.prefix, encode(es_primitive(7))
+    job = dx.submit(EsPrimitiveJob(goal={"pose": [5, 0, 0, 0, 0, 0]}))
+    before = ([j.job_id for j in dx.jobs()], dx.store.list())
+    for expr in ("**", f"{p}/**", f"{p}/store/*", "**/put", f"{p}/store/p$*", f"{p}/*/put",
+                 f"{p}/jobs/*", f"{p}/jobs/*/cancel", f"{p}/jobs/{job.id[:4]}$*/cancel",
+                 f"{p}/trials/*", f"{p}/*/lease", f"{p}/jobs/s$*"):
+        replies = list(dx.session.get(expr, payload=primitive, timeout=5.0,
+                                      consolidation=zenoh.ConsolidationMode.NONE))
+        assert replies, expr
+        for r in replies:
+            assert r.ok is None, (expr, r.ok and r.ok.payload.to_bytes())
+            error = decode(Error, r.err.payload.to_bytes())
+            assert (error.code, error.field) == (ErrorCode.INVALID, "key_expr"), (expr, error)
+    assert ([j.job_id for j in dx.jobs()], dx.store.list()) == before
+    assert job.status().state == JobState.RUNNING  # not cancelled
+    job.cancel()

@@ -48,7 +48,7 @@ def test_step_budget_exceptions_and_nan_become_failed_trials():
     raised = run_trial(RaisingExecutor(), lease(EsTrialRequest()), "w-1")
     assert raised.result is None and "ZeroDivisionError: boom" in raised.error
     nan = run_trial(NanExecutor(), lease(EsTrialRequest()), "w-1")
-    assert nan.result is None and "non-finite" in nan.error and "perception.0" in nan.error
+    assert nan.result is None and "finite number" in nan.error and "perception.0" in nan.error
     missing = run_trial(None, lease(EsTrialRequest()), "w-1")
     assert missing.result is None and "does not run 'es_trial'" in missing.error
 

@@ -8,7 +8,8 @@ credit: about `BATCH_S` of work at the measured trial time), so the lease round 
 the trials; outcomes go back one batch per job when the queue runs dry, when a trial closes the
 group of trials its learner waits on (an ES generation), or before the next trial would keep
 the oldest of them waiting past `FLUSH_S`. What the trials recorded for viewers goes
-on a key of its own, so the orchestrator decodes only what it counts.
+on a key of its own, so the orchestrator decodes only what it counts; those batches are kept
+(`workers.spool`) until a recorder acknowledges them, and put again when a recorder comes back.
 """
 
 from __future__ import annotations
@@ -20,21 +21,27 @@ import os
 import socket
 import threading
 import time
-import traceback
 import uuid
 from collections import deque
 from collections.abc import Iterable
+from itertools import count
 from typing import Any
 
 import zenoh
+from pydantic import ValidationError
 
 from bus import trace
+from bus.throttle import Throttle
 from schemas.codec import WireError, decode, encode
+from schemas.errors import Error
 from schemas.keys import Keys
 from schemas.trials import Lease, LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
 from workers.executors import EXECUTORS, Executor, TrialFailed
+from workers.spool import Redelivery, Spool
 
 log = logging.getLogger(__name__)
+warn = Throttle(log)
+"""What a worker logs per lease or trial, once per key and interval with a count."""
 
 LONG_POLL_S = 2.0
 """How long the orchestrator may hold a lease query while it has no work for this worker."""
@@ -102,10 +109,14 @@ def run_trial(executor: Executor | None, lease: Lease, worker_id: str) -> TrialO
         result = executor.run(lease.request)
     except TrialFailed as exc:
         return TrialOutcome(**base, error=f"{type(exc).__name__}: {exc}")
+    except ValidationError as exc:  # a result it could not build: NaN from a diverged scene
+        return TrialOutcome(**base, error="trial returned an invalid result: "
+                            f"{Error.from_validation(exc).message}"[:4000])
     except Exception as exc:
-        log.warning("trial %s raised: %s", lease.trial_id, traceback.format_exc())
+        warn.warn(f"trials of {lease.request.kind} raised", f"; the last: {lease.trial_id}",
+                  exc_info=True)
         return TrialOutcome(**base, error=f"trial raised {type(exc).__name__}: {exc}"[:4000])
-    bad = _non_finite(result.model_dump())
+    bad = _non_finite(result.model_dump())  # set after it was built (assignment is unchecked)
     if bad:
         return TrialOutcome(**base, error=f"trial returned a non-finite number at {bad}")
     result = result.model_copy(update={"wall_s": time.perf_counter() - started})
@@ -117,7 +128,7 @@ class Worker:
 
     def __init__(self, session: zenoh.Session, keys: Keys | None = None,
                  kinds: list[str] | None = None, worker_id: str | None = None,
-                 max_credit: int = MAX_CREDIT) -> None:
+                 max_credit: int = MAX_CREDIT, spool: Spool | None = None) -> None:
         self.session = session
         self.keys = keys or Keys()
         unknown = sorted(set(kinds or ()) - set(EXECUTORS))
@@ -135,6 +146,10 @@ class Worker:
         self._open_gets = 0
         self._partial_gets = 0  # open lease queries that already brought leases
         self._cond = threading.Condition()
+        self.spool = spool or Spool()
+        """Recording batches not yet acknowledged by a recorder."""
+        self._batches = count()
+        self._redelivery = Redelivery(session, self.keys, self.worker_id, self.spool).start()
         self._token = session.liveliness().declare_token(self.keys.worker(self.worker_id))
 
     def executor(self, kind: str) -> Executor | None:
@@ -223,7 +238,7 @@ class Worker:
         try:
             leases = json.loads(raw)["leases"]
         except (ValueError, TypeError, KeyError):
-            log.warning("dropped a malformed lease reply: %s", exc)
+            warn.warn("dropped malformed lease replies", f": {exc}")
             return None
         good: list[Lease] = []
         failed: list[TrialOutcome] = []
@@ -237,14 +252,14 @@ class Worker:
                         worker_id=self.worker_id, attempt=int(item["attempt"]),
                         error=f"this worker cannot read the lease: {bad}"[:4000]))
                 except (KeyError, TypeError, ValueError):
-                    log.warning("dropped a lease it cannot read or name: %s", bad)
+                    warn.warn("dropped leases it cannot read or name", f": {bad}")
         if failed:
-            log.warning("failed %d leased trials it cannot read (a newer orchestrator?): %s",
-                        len(failed), failed[0].error)
+            warn.warn("failed leased trials it cannot read (a newer orchestrator?)",
+                      f"; {len(failed)} in the last reply: {failed[0].error}")
             try:
                 self._put(failed)
             except ValueError as bad:  # a job id no batch can carry
-                log.warning("dropped the failures of leases it cannot name: %s", bad)
+                warn.warn("dropped the failures of leases it cannot name", f": {bad}")
         return LeaseReply(leases=good, retry_after_s=0.0 if good else 1.0)
 
     def run(self, stop: threading.Event) -> None:
@@ -293,23 +308,27 @@ class Worker:
 
     def _put(self, outcomes: list[TrialOutcome]) -> None:
         """Put outcomes as one `TrialOutcomes` batch per job: to the orchestrator without their
-        recordings first, then whole to the recorder."""
+        recordings first, then whole to the recorder, kept in the spool until it
+        acknowledges the batch (by its name)."""
         trace.mark("worker.put")
         by_job: dict[str, list[TrialOutcome]] = {}
         for o in outcomes:
             by_job.setdefault(o.job_id, []).append(o)
         for job_id, batch in by_job.items():
             counted = [without_recording(o) for o in batch]
-            body = encode(TrialOutcomes(job_id=job_id, outcomes=counted))
+            name = f"{next(self._batches):x}"
+            body = encode(TrialOutcomes(job_id=job_id, outcomes=counted, batch=name))
             self.session.put(self.keys.trial_results(job_id), body)
             trace.mark("worker.sent")
             if any(c is not o for c, o in zip(counted, batch, strict=True)):
-                body = encode(TrialOutcomes(job_id=job_id, outcomes=batch))
+                body = encode(TrialOutcomes(job_id=job_id, outcomes=batch, batch=name))
+            self._redelivery.keep(name, job_id, body)
             self.session.put(self.keys.trial_recordings(job_id), body)
         self.trials_run += len(outcomes)
 
     def close(self) -> None:
         self._token.undeclare()
+        self._redelivery.close()
 
 
 def main(connect: list[str], prefix: str, kinds: list[str] | None = None,
@@ -329,5 +348,6 @@ def main(connect: list[str], prefix: str, kinds: list[str] | None = None,
         worker.run(stop)
     finally:
         log.info("worker %s stops after %d trials", worker.worker_id, worker.trials_run)
+        warn.flush()
         worker.close()
         session.close()

@@ -3,7 +3,8 @@
 Routes: `/` (the page, static files in `static/`), `/api/state` (everything, JSON),
 `/api/events` (server-sent events: a `snapshot`, then an `update` with what changed, at most
 every `tick_s`), `/api/jobs/{id}` (a job's whole status), `POST /api/jobs/{id}/cancel`,
-`/records/{file}` (a job's MCAP segment, as a download) and `/healthz`. With credentials every
+`/records/{file}` (a job's MCAP segment, as a download: from the data directory, else in
+chunks from the recorder shard that holds it) and `/healthz`. With credentials every
 route but `/healthz` asks for HTTP basic auth. On a loopback address only loopback host names
 are served, so a web page elsewhere cannot reach the dashboard through DNS rebinding.
 """
@@ -41,7 +42,9 @@ from starlette.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from bus import DexlabError
+from bus.throttle import Throttle
 from schemas.errors import Error, ErrorCode
+from schemas.records import RecordChunk
 from services.dashboard.board import Board
 from services.dashboard.feed import Feed
 
@@ -112,6 +115,7 @@ class Hub:
     def __init__(self, board: Board, tick_s: float = 0.25, queue_size: int = 64) -> None:
         self.board, self.tick_s, self.queue_size = board, tick_s, queue_size
         self.queues: set[asyncio.Queue[str | None]] = set()
+        self.warn = Throttle(log)
         self.closing = False
         """Set when the server stops: the streams end within `POLL_S` instead of holding the
         server's graceful shutdown until its timeout."""
@@ -135,7 +139,7 @@ class Hub:
                 delta = self.board.take_delta()
                 message = sse("update", delta) if delta else None
             except Exception:  # a bug must not stop every page's updates
-                log.exception("dashboard: could not build an update")
+                self.warn.error("dashboard: could not build updates", exc_info=True)
                 continue
             if message is None:
                 continue
@@ -157,6 +161,30 @@ def sse(event: str, data: dict[str, Any]) -> str:
 def _error(error: Error) -> JSONResponse:
     return JSONResponse({"error": error.model_dump(mode="json")},
                         status_code=STATUS_OF.get(error.code, 502))
+
+
+def _remote(feed: Feed, recorder: str, first: RecordChunk) -> Iterator[bytes]:
+    """A file another recorder holds, chunk by chunk from `first` up to the size it had then
+    (it may grow meanwhile); a recorder that stops answering ends the body short."""
+    yield first.data
+    offset = first.offset + len(first.data)
+    while offset < first.size:
+        try:
+            chunk = feed.read_record(recorder, first.job_id, first.file, offset,
+                                     first.size - offset)
+        except DexlabError as exc:
+            feed.warn.warn(f"recordings of recorder {recorder} ended short", f": {exc}")
+            return
+        if not chunk.data:
+            return
+        yield chunk.data
+        offset += len(chunk.data)
+
+
+def _download(name: str, size: int, body: Iterator[bytes]) -> Response:
+    """A recording file as an attachment of `size` bytes."""
+    return StreamingResponse(body, media_type="application/octet-stream", headers={
+        "Content-Length": str(size), "Content-Disposition": f'attachment; filename="{name}"'})
 
 
 def _job_id(request: Request) -> str:
@@ -227,7 +255,16 @@ def create_app(board: Board, feed: Feed, records: Path | None = None,
 
     async def record(request: Request) -> Response:
         name = request.path_params["name"]
-        if records is None or not board.record_file(name) or not (records / name).is_file():
+        found = board.record_file(name)
+        recorder = found[1].get("recorder") if found is not None else None
+        if found is not None and recorder is not None:  # on a recorder shard elsewhere
+            try:
+                first = await run_in_threadpool(feed.read_record, recorder, found[0], name, 0,
+                                                feed.chunk_bytes)
+            except DexlabError as exc:
+                return _error(exc.error)
+            return _download(name, first.size, _remote(feed, recorder, first))
+        if found is None or records is None or not (records / name).is_file():
             return _error(Error(code=ErrorCode.NOT_FOUND, field="name",
                                 message=f"no recording {name[:80]!r}"))
         f = (records / name).open("rb")
@@ -242,8 +279,7 @@ def create_app(board: Board, feed: Feed, records: Path | None = None,
                     left -= len(chunk)
                     yield chunk
 
-        return StreamingResponse(snapshot(), media_type="application/octet-stream", headers={
-            "Content-Length": str(size), "Content-Disposition": f'attachment; filename="{name}"'})
+        return _download(name, size, snapshot())
 
     @contextlib.asynccontextmanager
     async def lifespan(app: Starlette) -> AsyncIterator[None]:

@@ -15,7 +15,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from schemas.jobs import JobEvent, JobStatus, Progress
+from schemas.jobs import JobEvent, JobState, JobStatus, Progress
 from schemas.store import Primitive
 
 MAX_JOBS = 500
@@ -27,7 +27,7 @@ MAX_WORKERS = 1000
 FORGET_WORKER_S = 600.0
 RATE_WINDOW_S = 10.0
 """Trials/s are counted over this window."""
-FINAL = {"done", "failed", "cancelled"}
+FINAL = {s.value for s in JobState if s.final}
 TIME_AXIS_UNITS = {"entries"}
 """Progress units that count finished parts (an es_table's entries): they move too rarely for
 an x-axis, so those jobs' live curves are drawn against seconds since the job was created."""
@@ -276,16 +276,19 @@ class Board:
                 self._dirty["primitives"] = True
 
     def set_records(self, job_id: str, files: list[dict[str, Any]]) -> None:
-        """A job's MCAP segment files (name, size)."""
+        """A job's MCAP segment files (name, size, and the recorder that serves a file not in
+        the dashboard's own directory)."""
         with self._lock:
             if self._records.get(job_id) != files:
                 self._records[job_id] = files
                 self._dirty["records"] = True
 
-    def record_file(self, name: str) -> bool:
-        """Whether `name` is a recording file the board lists (only those are served)."""
+    def record_file(self, name: str) -> tuple[str, dict[str, Any]] | None:
+        """The job and listing of the recording file `name`, if the board lists it (only
+        those are served)."""
         with self._lock:
-            return any(f["name"] == name for files in self._records.values() for f in files)
+            return next(((job_id, dict(f)) for job_id, files in self._records.items()
+                         for f in files if f["name"] == name), None)
 
     def job_ids(self, unfinished: bool = False) -> list[str]:
         with self._lock:

@@ -3,8 +3,10 @@
 Zenoh's callbacks only decode and hand the board what they got (events of jobs it knows,
 outcome counts per worker, liveliness); everything that queries (`jobs/list`, `jobs/{id}` for
 a job first heard of in an event or just finished, `store/list`) runs on one refresher thread,
-as does reading the recorder's directory for each job's MCAP files. An event of a job id the
-orchestrator has not confirmed changes nothing. The dashboard's only write is `cancel`.
+as does listing each job's MCAP files: those in its own data directory, and those every
+recorder shard holds elsewhere (`records/list`; their bytes come by `read_record`). An event
+of a job id the orchestrator has not confirmed changes nothing. The dashboard's only write is
+`cancel`.
 """
 
 from __future__ import annotations
@@ -20,10 +22,19 @@ from typing import Any
 import zenoh
 
 from bus import BusTimeout, DexlabError, request, request_all
+from bus.throttle import Throttle
 from schemas.codec import WireError, decode
-from schemas.errors import ErrorCode
+from schemas.errors import Error, ErrorCode
 from schemas.jobs import CancelReply, JobEvent, JobsList, JobsQuery, JobStatus
 from schemas.keys import Keys
+from schemas.records import (
+    CHUNK_BYTES,
+    MAX_LISTED_JOBS,
+    RecordChunk,
+    RecordRead,
+    RecordsList,
+    RecordsQuery,
+)
 from schemas.store import ListQuery, PrimitiveList
 from schemas.trials import TrialOutcomes
 from services.dashboard.board import Board, primitive_row
@@ -45,8 +56,12 @@ class Feed:
                  records: Path | None = None, timeout_s: float = 5.0,
                  list_every_s: float = 2.0, store_every_s: float = 5.0,
                  records_every_s: float = 2.0, jobs_limit: int = 200,
-                 primitives_limit: int = 2000) -> None:
+                 primitives_limit: int = 2000, chunk_bytes: int = CHUNK_BYTES) -> None:
         self.session, self.keys, self.board, self.records = session, keys, board, records
+        self.chunk_bytes = min(chunk_bytes, CHUNK_BYTES)
+        """The most bytes asked of a recorder at once when serving its file."""
+        self.warn = Throttle(log)
+        """What it logs per sample or refresh, once per key and interval with a count."""
         self.timeout_s = timeout_s
         self.list_every_s, self.store_every_s = list_every_s, store_every_s
         self.records_every_s = records_every_s
@@ -82,6 +97,7 @@ class Feed:
         self._stopping.set()
         self._wake.set()
         self._thread.join(timeout=10)
+        self.warn.flush()
 
     def cancel(self, job_id: str) -> CancelReply:
         """Cancel a job (the one thing the dashboard may change); a server `Error` is raised."""
@@ -92,17 +108,34 @@ class Feed:
         """A job's whole status, its result included."""
         return request(self.session, self.keys.job(job_id), None, JobStatus, self.timeout_s)
 
+    def read_record(self, recorder: str, job_id: str, name: str, offset: int,
+                    length: int) -> RecordChunk:
+        """Up to `length` bytes (at most `chunk_bytes`) of a recording file another recorder
+        holds, from `offset`; its `Error` (or an answer to another question) is raised."""
+        ask = RecordRead(job_id=job_id, file=name, offset=offset,
+                         length=max(1, min(length, self.chunk_bytes)))
+        chunk = request(self.session, self.keys.records_read(recorder), ask, RecordChunk,
+                        self.timeout_s)
+        if (chunk.job_id, chunk.file, chunk.offset) != (job_id, name, offset) or len(
+                chunk.data) > ask.length:
+            raise DexlabError(Error(code=ErrorCode.INTERNAL, field="file", message=(
+                f"recorder {recorder} answered another part than {name!r} at {offset}")))
+        return chunk
+
     # zenoh's threads ------------------------------------------------------------------------
-    @staticmethod
-    def _guard(fn: Callable[[zenoh.Sample], None]) -> Callable[[zenoh.Sample], None]:
-        """A callback that drops what it cannot decode: nothing received stops the feed."""
+    def _guard(self, fn: Callable[[zenoh.Sample], None]) -> Callable[[zenoh.Sample], None]:
+        """A callback that drops what it cannot decode and what was put on a wildcard key:
+        nothing received stops the feed."""
         def on_sample(sample: zenoh.Sample) -> None:
+            if not Keys.is_concrete(str(sample.key_expr)):
+                return
             try:
                 fn(sample)
             except WireError as exc:
                 log.debug("dropped a malformed sample on %s: %s", sample.key_expr, exc)
             except Exception:
-                log.warning("could not take a sample on %s", sample.key_expr, exc_info=True)
+                self.warn.warn(f"could not take samples ({fn.__name__})",
+                               f"; the last on {str(sample.key_expr)[:200]}", exc_info=True)
         return on_sample
 
     def _on_event(self, sample: zenoh.Sample) -> None:
@@ -151,7 +184,7 @@ class Feed:
             if now >= due["store"] or (store_wanted and now >= store_read + STORE_GAP_S):
                 self._step("store", self._list_primitives)
                 due["store"], store_read, store_wanted = now + self.store_every_s, now, False
-            if self.records is not None and now >= due["records"]:
+            if now >= due["records"]:
                 self._step("records", self._read_records)
                 due["records"] = now + self.records_every_s
             self._wake.wait(0.25)
@@ -163,7 +196,7 @@ class Feed:
         except BusTimeout as exc:
             log.debug("dashboard %s: %s", what, exc)
         except Exception:
-            log.warning("dashboard %s failed", what, exc_info=True)
+            self.warn.warn(f"dashboard {what} failed", exc_info=True)
 
     def _verify_new(self) -> None:
         with self._verify_lock:
@@ -196,19 +229,43 @@ class Feed:
         self.board.set_primitives([primitive_row(p) for p in prims])
 
     def _read_records(self) -> None:
-        """Each unfinished (or just finished) job's MCAP segment files, as the recorder names
-        them (`services.recorder.segments`)."""
-        assert self.records is not None
+        """Each unfinished (or just finished) job's MCAP segment files: those in the data
+        directory (as the recorder names them, `services.recorder.segments`), then those that
+        recorders elsewhere hold (named once: a local file is served from disk)."""
         now = time.monotonic()
         wanted = set(self.board.job_ids(unfinished=True))
         for job_id, when in list(self._recent_final.items()):
             wanted.add(job_id)
             if now - when > 3 * self.records_every_s:
                 del self._recent_final[job_id]
+        held = self._list_recorders(sorted(wanted))
         for job_id in wanted:
             files = []
-            for path in segments(job_id, self.records):
+            for path in segments(job_id, self.records) if self.records is not None else []:
                 with suppress(OSError):  # a file removed meanwhile
                     files.append({"name": path.name, "bytes": path.stat().st_size})
+            names = {f["name"] for f in files}
+            for f in held.get(job_id, []):
+                if f["name"] not in names:
+                    names.add(f["name"])
+                    files.append(f)
             if files:
                 self.board.set_records(job_id, files)
+
+    def _list_recorders(self, job_ids: list[str]) -> dict[str, list[dict[str, Any]]]:
+        """The segment files every recorder holds of these jobs, with the recorder to read
+        each from; none when no recorder answers."""
+        held: dict[str, list[dict[str, Any]]] = {}
+        for i in range(0, len(job_ids), MAX_LISTED_JOBS):
+            try:
+                lists = request_all(self.session, self.keys.records_list,
+                                    RecordsQuery(job_ids=job_ids[i:i + MAX_LISTED_JOBS]),
+                                    RecordsList, self.timeout_s)
+            except BusTimeout as exc:
+                log.debug("dashboard records: %s", exc)
+                return held
+            for lst in lists:
+                for f in lst.files:
+                    held.setdefault(f.job_id, []).append(
+                        {"name": f.name, "bytes": f.bytes, "recorder": lst.recorder})
+        return held

@@ -4,23 +4,25 @@ Writes go through one connection under a lock; every reader thread gets its own 
 lookups run concurrently with each other and with writes (WAL readers never block). The ES
 tables' lookup indexes live here too, so that every write updates them under the same lock.
 A file with rows of an older data version is copied aside and migrated when it is opened; rows
-of a newer version are left as they are and refused.
+of a newer version are left as they are and refused. A row that no longer validates (an old
+bug, a damaged file) is passed over by listings, lookups and indexes with a logged reason, and
+refused by id (services.store.rows).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import sqlite3
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from itertools import islice
 from pathlib import Path
 
 from schemas.es import EsPrimitiveData
 from schemas.store import Primitive
-from schemas.versions import PRIMITIVE_VERSION, NewerDataError
+from schemas.versions import PRIMITIVE_VERSION
 from services.store.es_index import EsTableIndex
-from services.store.migrations import migrate_primitive
+from services.store.rows import DamagedRow, read_row
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +45,7 @@ class PrimitiveDB:
         self._write.execute("PRAGMA journal_mode=WAL")
         self._write.executescript(_SCHEMA)
         self._wlock = threading.Lock()
+        self._reported: set[str] = set()  # damaged rows already logged (once each)
         self._upgrade()
         self._local = threading.local()
         self._readers: list[sqlite3.Connection] = []
@@ -60,21 +63,27 @@ class PrimitiveDB:
         columns = {r[1] for r in self._write.execute("PRAGMA table_info(primitives)")}
         if "version" not in columns:  # a file of data version 1
             self._write.execute("ALTER TABLE primitives ADD COLUMN version INTEGER")
-        old = self._write.execute("SELECT id, body, version FROM primitives WHERE version IS "
-                                  "NULL OR version < ?", (PRIMITIVE_VERSION,)).fetchall()
+        older = self._write.execute("SELECT id, body, version FROM primitives WHERE version "
+                                    "IS NULL OR version < ?", (PRIMITIVE_VERSION,)).fetchall()
         newer = self._write.execute("SELECT COUNT(*) FROM primitives WHERE version > ?",
                                     (PRIMITIVE_VERSION,)).fetchone()[0]
         if newer:
             log.warning("%d primitives were written by a newer Dexlab (data version > %d): "
                         "they are kept but not served", newer, PRIMITIVE_VERSION)
-        if not old:
+        rows: list[tuple[str, int, str]] = []
+        old: list[int | None] = []
+        for i, b, v in older:
+            try:
+                rows.append((read_row(i, b, v).model_dump_json(), PRIMITIVE_VERSION, i))
+                old.append(v)
+            except DamagedRow as exc:  # left as it is: verify lists it, reads refuse it
+                self._report(exc)
+        if not rows:
             return
-        oldest = min(v or 1 for _, _, v in old)
+        oldest = min(v or 1 for v in old)
         backup = self.path.with_name(f"{self.path.name}.v{oldest}.bak")
         with sqlite3.connect(backup) as dst:
             self._write.backup(dst)
-        rows = [(Primitive.model_validate(migrate_primitive(json.loads(b), v))
-                 .model_dump_json(), PRIMITIVE_VERSION, i) for i, b, v in old]
         self._write.execute("BEGIN IMMEDIATE")
         try:
             self._write.executemany("UPDATE primitives SET body=?, version=? WHERE id=?", rows)
@@ -125,14 +134,17 @@ class PrimitiveDB:
         return [old is None for old in before]
 
     def get(self, primitive_id: str) -> Primitive | None:
-        """The primitive, or None; raises NewerDataError for one of a newer data version."""
+        """The primitive, or None; raises NewerDataError for one of a newer data version and
+        DamagedRow for one that no longer validates."""
         row = self._reader().execute("SELECT body, version FROM primitives WHERE id=?",
                                      (primitive_id,)).fetchone()
         if row is None:
             return None
-        if row[1] is not None and row[1] > PRIMITIVE_VERSION:
-            raise NewerDataError(f"primitive {primitive_id!r}", row[1], PRIMITIVE_VERSION)
-        return Primitive.model_validate_json(row[0])
+        try:
+            return read_row(primitive_id, row[0], row[1])
+        except DamagedRow as exc:
+            self._report(exc)
+            raise
 
     def list(self, kind: str | None = None, table: str | None = None,
              job_id: str | None = None, limit: int = 100_000) -> list[Primitive]:
@@ -141,10 +153,12 @@ class PrimitiveDB:
             if val is not None:
                 where.append(f"{col}=?")
                 args.append(val)
-        sql = "SELECT body FROM primitives WHERE " + " AND ".join(where)
-        sql += " ORDER BY created_at, id LIMIT ?"
-        rows = self._reader().execute(sql, (*args, limit)).fetchall()
-        return [Primitive.model_validate_json(r[0]) for r in rows]
+        sql = "SELECT id, body, version FROM primitives WHERE " + " AND ".join(where)
+        rows = self._reader().execute(sql + " ORDER BY created_at, id", args)
+        try:
+            return list(islice(self._readable(rows), limit))  # damaged rows are not counted
+        finally:
+            rows.close()
 
     def delete(self, primitive_id: str) -> bool:
         with self._wlock:
@@ -162,12 +176,28 @@ class PrimitiveDB:
         with self._wlock:
             found = self._es.get(table)
             if found is None:
-                bodies = self._write.execute("SELECT body FROM primitives WHERE kind='es' AND "
-                                             "tbl=? AND version <= ?", (table, PRIMITIVE_VERSION))
-                found = EsTableIndex(table, (Primitive.model_validate_json(b) for (b,) in bodies))
+                rows = self._write.execute("SELECT id, body, version FROM primitives WHERE "
+                                           "kind='es' AND tbl=? AND version <= ?",
+                                           (table, PRIMITIVE_VERSION))
+                found = EsTableIndex(table, self._readable(rows))
                 if len(found):
                     self._es[table] = found
         return found
+
+    def _readable(self, rows: Iterable[tuple[str, str, int | None]]) -> Iterator[Primitive]:
+        """The primitives of `(id, body, version)` rows, passing over (and logging) damaged
+        ones, so that one bad row costs a listing or an index only itself."""
+        for primitive_id, body, version in rows:
+            try:
+                yield read_row(primitive_id, body, version)
+            except DamagedRow as exc:
+                self._report(exc)
+
+    def _report(self, exc: DamagedRow) -> None:
+        """Log a damaged row the first time this store meets it."""
+        if exc.primitive_id not in self._reported:
+            self._reported.add(exc.primitive_id)
+            log.warning("%s", exc)
 
     def _reindex(self, primitive_id: str, old: tuple[str, str] | None,
                  new: Primitive | None) -> None:

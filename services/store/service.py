@@ -11,6 +11,7 @@ import zenoh
 from pydantic import Field, ValidationError
 
 from bus import DexlabError, payload_of, serve
+from bus.throttle import Throttle
 from schemas.base import Wire
 from schemas.codec import decode
 from schemas.errors import Error, ErrorCode
@@ -36,6 +37,7 @@ from schemas.versions import NewerDataError
 from services.store.db import PrimitiveDB
 from services.store.errors import LookupFailed
 from services.store.lookups import LOOKUPS
+from services.store.rows import DamagedRow
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +55,8 @@ class StoreService:
         self.session = session
         self.keys = keys or Keys()
         self.db = PrimitiveDB(data_dir / "primitives.sqlite")
+        self.warn = Throttle(log)
+        """What it logs per query, once per key and interval with a count."""
         self._decls: list[Any] = []
 
     def start(self) -> StoreService:
@@ -70,6 +74,7 @@ class StoreService:
         for d in self._decls:
             d.undeclare()
         self.db.close()
+        self.warn.flush()
 
     def _put(self, query: zenoh.Query) -> PutReply:
         primitive = decode(Primitive, payload_of(query))
@@ -84,7 +89,7 @@ class StoreService:
         q = decode(GetQuery, payload_of(query))
         try:
             found = self.db.get(q.id)
-        except NewerDataError as exc:
+        except (NewerDataError, DamagedRow) as exc:  # kept as it is, but not served
             raise DexlabError(Error(code=ErrorCode.INVALID, field="id", message=str(exc))) from None
         if found is None:
             raise DexlabError(Error(code=ErrorCode.NOT_FOUND, field="id",
@@ -117,8 +122,14 @@ class StoreService:
             raise LookupFailed(f"the store has no lookup {q.method!r}", field="method")
         try:
             return handler(q, self.db)
-        except NewerDataError as exc:  # a primitive it needs is of a newer data version
+        except (NewerDataError, DamagedRow) as exc:  # a primitive it needs cannot be read
             raise LookupFailed(str(exc)) from None
+        except ValidationError as exc:
+            if any(e["type"] != "finite_number" for e in exc.errors()):
+                raise  # a lookup's bug, not the query's
+            raise LookupFailed(
+                f"the answer overflows ({Error.from_validation(exc).message}): the query's "
+                "numbers are too large to compute with") from None
 
     def _answer_or_error(self, raw: Any) -> LookupAnswer | Error:
         """One query of a batch: its answer, or the `Error` it alone gets (fields are named
@@ -130,7 +141,8 @@ class StoreService:
         except LookupFailed as exc:
             return exc.error
         except Exception as exc:  # one query's bug must not cost the batch its other answers
-            log.exception("lookup of a batch failed")
+            self.warn.error("lookups of a batch failed", f"; the last: {type(exc).__name__}",
+                            exc_info=True)
             return Error(code=ErrorCode.INTERNAL, message=f"{type(exc).__name__}: {exc}")
 
 

@@ -39,6 +39,11 @@ def lookup_shape_match(query: ShapeMatchQuery, reader: PrimitiveReader) -> Shape
     else:
         decision = match_hu(query.hu, [(p.id, np.asarray(p.data.hu)) for p in shapes],
                             query.threshold, query.measure)
+    if decision.distance is not None and not np.isfinite(decision.distance):
+        field = "hu" if query.vertices_px is None else "vertices_px"
+        raise LookupFailed(f"{field}: eq. 1 ({query.measure}) to the nearest stored shape is "
+                           "infinite (an invariant of +-1 has a logarithm of 0): ask with "
+                           "another measure", field=field)
     return ShapeMatchAnswer(shape_id=decision.key, distance=decision.distance,
                             nearest_id=decision.nearest,
                             signature_distance=decision.signature)

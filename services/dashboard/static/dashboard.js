@@ -4,7 +4,7 @@
 "use strict";
 
 const SVG = "http://www.w3.org/2000/svg";
-const FINAL = new Set(["done", "failed", "cancelled"]);
+const FINAL = new Set(["done", "failed", "cancelled", "refused_newer"]);  // JobState.final
 const COLORS = ["#2f6fdb", "#d9622b", "#2fa14f", "#9b4dca", "#c2185b", "#00838f", "#7c6f00",
                 "#5d4037", "#546e7a", "#e53935"];
 const state = { jobs: new Map(), curves: {}, workers: [], services: [], primitives: [],
