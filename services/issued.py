@@ -219,6 +219,11 @@ class Ledgers:
         trials = self._jobs[job_id] = JobTrials(self.totals)
         return trials
 
+    def holds(self, job_id: str) -> bool:
+        """Whether the job holds results waiting for their requests (its place unchanged)."""
+        trials = self._jobs.get(job_id)
+        return trials is not None and bool(trials.held)
+
     def holding(self) -> list[tuple[str, JobTrials]]:
         """The jobs with held results."""
         return [(j, t) for j, t in self._jobs.items() if t.held]

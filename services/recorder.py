@@ -15,7 +15,10 @@ so forged ids open nothing; a result only of a trial the job issued (`services.i
 result whose request was not seen is held, then the orchestrator is asked), and each trial's
 attempt once. Once a batch of results is written out (or found nothing to write), its worker
 is acknowledged (`recorder/acks/{worker}`): workers keep their batches until then and put them
-again when a recorder comes back, so none is lost while the recorder is down.
+again when a recorder comes back, so none is lost while the recorder is down. A job's file is
+finished once none of its results waits for the orchestrator's word; one whose job had ended
+when it was first asked about (its final event put while no recorder was up) ends with a final
+event made from the job's status.
 At most `max_open` files are open: an idle or least recently used one is finished and the
 job's next message starts `<job>.partN.mcap`. Open files are flushed every
 `flush_s` so a crash keeps most of the record (FACTS.md: unfinished files need `NonSeekingReader`).
@@ -54,7 +57,7 @@ from bus.throttle import Throttle
 from schemas.codec import WireError, decode, encode
 from schemas.errors import Error, ErrorCode
 from schemas.export import json_schema
-from schemas.jobs import JobEvent, JobStatus
+from schemas.jobs import JobEvent, JobState, JobStatus
 from schemas.keys import Keys
 from schemas.trials import (
     MAX_BATCH,
@@ -110,6 +113,10 @@ class Limits:
     final_grace_s: float = 1.0
     """Messages still recorded after a job's final event: zenoh runs the callbacks of different
     subscriptions on different threads, so a job's last results may come after its `done`."""
+    final_hold_s: float = 10.0
+    """How much longer a finished job's file stays open while results of it are held until
+    the orchestrator says whether it issued them (a recorder back after an outage asks about
+    what it missed; a question gives up after `verify_tries` of `verify_timeout_s`)."""
     verify_timeout_s: float = 2.0
     """How long one question to the orchestrator waits."""
     verify_tries: int = 3
@@ -154,6 +161,9 @@ class Verdict(Enum):
 
 _NOT_A_JOB = (ErrorCode.NOT_FOUND, ErrorCode.INVALID)
 """Error replies that mean "no such job"."""
+
+_ENDS = {JobState.DONE: "done", JobState.FAILED: "failed", JobState.CANCELLED: "cancelled"}
+"""The final event type of each state a job ends in (as the orchestrator names them)."""
 
 
 @dataclass(frozen=True)
@@ -411,6 +421,10 @@ class Recorder:
         """Each job's time base and scenes, the least recently written first."""
         self._outcomes: dict[str, JobEvent] = {}
         """The final event of each job with an open file (its outcome metadata)."""
+        self._ended: dict[str, JobStatus] = {}
+        """Jobs that had ended when the orchestrator was first asked about them (their final
+        event was put while no recorder was up) and whose final event was not recorded: their
+        file ends with one made from this status."""
         self._scenes = fx.SceneLibrary()
         self._peak_open = 0
         self._processed = self._malformed = self._unannounced = self._written = 0
@@ -541,7 +555,7 @@ class Recorder:
     def finish(self) -> None:
         """Finish every open file (a replay's end; `stop` does it for a started recorder)."""
         for job_id in list(self._segments):
-            self._close(job_id)
+            self._finish_file(job_id)
 
     def ingest(self, channel: str, key: str, payload: bytes, log_time: int) -> None:
         """Validate one sample and write it, hold it until its job is confirmed, or drop it;
@@ -613,6 +627,10 @@ class Recorder:
         if verdict is Verdict.KNOWN:
             self._known.add(job_id)
             self._view(job_id).status = status
+            if status is not None and status.state in _ENDS:  # finished like after its event
+                self._ended[job_id] = status
+                self._finishing.setdefault(job_id,
+                                           time.monotonic() + self.limits.final_grace_s)
             for batch in held.batches:
                 try:
                     self._admit(job_id, batch)
@@ -806,7 +824,26 @@ class Recorder:
         self._written += len(batch.items) + written
         if batch.final:
             self._outcomes[job_id] = batch.items[-1]
+            self._ended.pop(job_id, None)
             self._finishing.setdefault(job_id, seg.last_write + self.limits.final_grace_s)
+
+    def _finish_file(self, job_id: str) -> None:
+        """Finish the job's open file (if it has one); a job that had ended when first asked
+        about gets its final event first, made from its status (the orchestrator put the real
+        one while no recorder was up; `seq` 0 marks one it did not put)."""
+        status = self._ended.pop(job_id, None)
+        if job_id not in self._segments:
+            return
+        if status is not None:
+            event = JobEvent(job_id=job_id, seq=0, type=_ENDS[status.state], state=status.state,
+                             progress=status.progress, message=status.error or "",
+                             time=status.updated_at)
+            try:
+                self._write(job_id, _Batch("event", [event], time.time_ns(), 0))
+                self._outcomes[job_id] = event
+            except Exception:  # a full disk: the file is finished without it
+                self._failed(f"the end of {job_id!r}")
+        self._close(job_id)
 
     @staticmethod
     def _add(seg: _Segment, topic: fx.Topic, log_time: int, data: bytes, received: int) -> None:
@@ -864,15 +901,18 @@ class Recorder:
                 seg.file.close()
 
     def _tick(self, now: float) -> None:
-        """Finish ended jobs and files idle for `idle_s`; write out the others' open chunks."""
+        """Finish ended jobs (once none of their results waits for the orchestrator's word,
+        or `final_hold_s` after their grace) and files idle for `idle_s`; write out the others'
+        open chunks."""
         for job_id, when in list(self._finishing.items()):
-            if when <= now:
-                del self._finishing[job_id]
-                if job_id in self._segments:
-                    self._close(job_id)
-                self._closed.add(job_id)
-                self._known.discard(job_id)
-                self._views.pop(job_id, None)
+            if when > now or (now < when + self.limits.final_hold_s
+                              and self._ledgers.holds(job_id)):
+                continue
+            del self._finishing[job_id]
+            self._finish_file(job_id)
+            self._closed.add(job_id)
+            self._known.discard(job_id)
+            self._views.pop(job_id, None)
         for job_id, seg in list(self._segments.items()):
             if now - seg.last_write >= self.idle_s:
                 self._close(job_id)
