@@ -1,4 +1,5 @@
-"""Fixtures: a free loopback port per test, and real Dexlab stacks on it (router + processes)."""
+"""Fixtures: a free loopback port per test, real Dexlab stacks on it (router + processes), and
+a bare router with two sessions."""
 
 from __future__ import annotations
 
@@ -8,9 +9,12 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import zenoh
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from bus import open_session
+from services.router import open_router
 from services.stack import Stack
 
 
@@ -46,3 +50,14 @@ def stack_factory(tmp_path: Path, endpoint: str) -> Iterator:
     yield make
     for st in made:
         st.stop()
+
+
+@pytest.fixture
+def bus(endpoint: str) -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    """A router, a session for the recorder and one for the test (publisher, stand-in)."""
+    router = open_router([endpoint])
+    for_recorder, for_test = open_session(endpoint), open_session(endpoint)
+    yield for_recorder, for_test
+    for_recorder.close()
+    for_test.close()
+    router.close()

@@ -25,7 +25,6 @@ from schemas.jobs import JobEvent, JobState
 from schemas.keys import Keys
 from schemas.null import NullJob
 from services.recorder import Limits, Recorder, segments, summarize_job
-from services.router import open_router
 
 KEYS = Keys("dexlab/rec")
 REAL = "j-real0000001"
@@ -38,17 +37,6 @@ def wait_until(condition: Callable[[], bool], what: str, timeout: float = 30.0) 
         if time.monotonic() > deadline:
             raise AssertionError(f"never happened: {what}")
         time.sleep(0.02)
-
-
-@pytest.fixture
-def bus(endpoint: str) -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
-    """A router, a session for the recorder and one for the test (publisher, stand-in)."""
-    router = open_router([endpoint])
-    for_recorder, for_test = open_session(endpoint), open_session(endpoint)
-    yield for_recorder, for_test
-    for_recorder.close()
-    for_test.close()
-    router.close()
 
 
 @pytest.fixture

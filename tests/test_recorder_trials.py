@@ -8,11 +8,7 @@ from __future__ import annotations
 import logging
 import random
 import time
-from collections.abc import Iterator
 from pathlib import Path
-
-import pytest
-import zenoh
 
 from bench.bench_recorder import StandInOrchestrator, es_batch
 from bus import open_session
@@ -22,21 +18,9 @@ from schemas.jobs import JobState
 from schemas.null import NullJob, NullTrialResult
 from schemas.trials import TrialOutcome, TrialOutcomes
 from services.recorder import Limits, Recorder, segments, summarize_job, wait_recorded
-from services.router import open_router
 from tests.test_jobs_bus import trial_rows
 from tests.test_recorder import KEYS, REAL, put, recorded, wait_until
 from workers.spool import Redelivery, Spool
-
-
-@pytest.fixture
-def bus(endpoint: str) -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
-    """A router, a session for the recorder and one for the test."""
-    router = open_router([endpoint])
-    for_recorder, for_test = open_session(endpoint), open_session(endpoint)
-    yield for_recorder, for_test
-    for_recorder.close()
-    for_test.close()
-    router.close()
 
 
 def replay(rec: Recorder, channel: str, body: bytes) -> None:
