@@ -142,3 +142,29 @@ def test_dmp_refine_through_the_bus(stack_factory):
         with pytest.raises(DexlabError) as err:
             dx.submit(DmpRefineJob(dmp_id="no-such-dmp"))
         assert err.value.code == ErrorCode.NOT_FOUND and "no-such-dmp" in str(err.value)
+
+
+def test_a_refined_dmp_is_scored_against_the_task_goal_and_reports_its_aim(
+        short_dmp: Primitive) -> None:
+    """Reproduced as stored, a refined DMP aims at its corrected goal but its errors are the
+    object frame's distance to the task's (the refinement's planned) goal."""
+    spec = DmpRefineJob(dmp_id=short_dmp.id, seed=0, goal_offset_mm=(-3.0, 0.0, 0.0),
+                        repetitions=1, popsize=4, budget=4)
+    (made,) = run_local(DmpRefineLearner.create(spec, {short_dmp.id: short_dmp}),
+                        run_trial).take_primitives()
+    refined = Primitive(id="refined-dmp", table="dmp", quality=made.quality, data=made.data,
+                        provenance=short_dmp.provenance)
+    record = made.data.refinement
+    again = DmpReproduceJob(dmp_id=refined.id, repetitions=2, seed=1)
+    result = run_local(DmpReproduceLearner.create(again, {refined.id: refined}),
+                       run_trial).result()
+    assert result["goal"] == pytest.approx(list(record.planned_goal))
+    assert result["aim"] == pytest.approx(list(made.data.goal))
+    assert result["aim"] != pytest.approx(result["goal"])
+    task_p = decode_frames(np.asarray(record.planned_goal))[0][0]
+    for trial in result["trials"]:
+        (p_end,), _ = decode_frames(np.asarray(trial["final_frame"]))
+        assert trial["e_p_cm"] == pytest.approx(np.linalg.norm(p_end - task_p) * 100, abs=0.05)
+    plain = DmpReproduceLearner.create(DmpReproduceJob(dmp_id=short_dmp.id),
+                                       {short_dmp.id: short_dmp})
+    assert plain.result()["aim"] is None  # a DMP that was not refined aims at its task's goal

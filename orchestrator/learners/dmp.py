@@ -163,7 +163,9 @@ class DmpDemonstrateLearner:
 
 
 def reproduction_plan(spec: DmpReproduceJob, data: DmpPrimitiveData) -> dict[str, Any]:
-    """The reproduced trajectory for the job's start, goal and duration (section III)."""
+    """The reproduced trajectory for the job's start, goal and duration (section III), and
+    the goal its errors are measured against: the task's. For a refined DMP reproduced as
+    stored, that is the refinement's planned goal, not the corrected goal the DMP aims at."""
     dmp = dmp_of(data)
     demo_start = np.asarray(data.y0)
     offset = np.asarray(spec.start_offset_mm) / 1000.0
@@ -176,18 +178,32 @@ def reproduction_plan(spec: DmpReproduceJob, data: DmpPrimitiveData) -> dict[str
         goal[3:] = goal_pose(start, np.zeros(3), np.asarray(spec.goal_rotation_rpy_deg))[3:]
     duration = spec.duration_s or data.tau_s
     times, frames, response = pose_rollout(dmp, start, goal, duration, spec.n_samples)
+    task = goal
+    if (data.refinement is not None and spec.goal_offset_mm is None
+            and spec.goal_rotation_rpy_deg is None):
+        task = np.asarray(data.refinement.planned_goal)
     return {"times_s": times.tolist(), "trajectory": frames.tolist(),
-            "start_response": response.tolist(), "goal": goal.tolist()}
+            "start_response": response.tolist(), "goal": task.tolist()}
+
+
+def aim_of(spec: DmpReproduceJob, data: DmpPrimitiveData) -> list[float] | None:
+    """The corrected goal a refined DMP reproduced as stored aims at (None: it aims at the
+    task's goal, which its errors are measured against)."""
+    if (data.refinement is None or spec.goal_offset_mm is not None
+            or spec.goal_rotation_rpy_deg is not None):
+        return None
+    return [float(v) for v in data.goal]
 
 
 class DmpReproduceLearner:
     """Asks one dmp_exec trial per repetition of a stored DMP's reproduction; reports them."""
 
     def __init__(self, spec: DmpReproduceJob, plan: dict[str, Any],
-                 state: dict[str, Any] | None = None) -> None:
+                 state: dict[str, Any] | None = None, aim: list[float] | None = None) -> None:
         self.spec = spec
         self.plan = plan
         st = state or {}
+        self.aim: list[float] | None = st.get("aim", aim)
         self.attempts: list[int] = st.get("attempts", [0] * spec.repetitions)
         self.pending: list[bool] = st.get("pending", [False] * spec.repetitions)
         self.results: list[dict[str, Any] | None] = st.get("results",
@@ -246,11 +262,12 @@ class DmpReproduceLearner:
             "e_r_rad": float(np.mean([r["e_r_rad"] for r in kept])) if kept else None,
             "failed": sum(e is not None for e in self.errors), "trials": self.results,
             "start": self.plan["trajectory"][0], "goal": self.plan["goal"],
+            "aim": self.aim,
         }
 
     def state(self) -> dict[str, Any]:
         return {"plan": self.plan, "attempts": self.attempts, "pending": self.pending,
-                "results": self.results, "errors": self.errors}
+                "results": self.results, "errors": self.errors, "aim": self.aim}
 
     @classmethod
     def required_primitives(cls, spec: JobSpec) -> list[str]:
@@ -262,7 +279,7 @@ class DmpReproduceLearner:
         prim = primitives.get(spec.dmp_id)
         if prim is None or not isinstance(prim.data, DmpPrimitiveData):
             raise ValueError(f"dmp_id: {spec.dmp_id!r} is not a stored DMP primitive")
-        return cls(spec, reproduction_plan(spec, prim.data))
+        return cls(spec, reproduction_plan(spec, prim.data), aim=aim_of(spec, prim.data))
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> DmpReproduceLearner:
