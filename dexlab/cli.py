@@ -318,12 +318,24 @@ def cmd_submit(args: argparse.Namespace) -> None:
         if not args.wait:
             return
         status = job.wait(progress=True)
+        applied = _applied(status)
+        if applied is not None:
+            _warn_extrapolated(applied.lookup)
         if args.json:
-            _print(status, args)
+            _print(applied if applied is not None else status, args)
         else:
             _show_status(status)
         if status.state != "done":
             sys.exit(1)
+
+
+def _applied(status: Any) -> Any:
+    """A finished `es_apply` job's `EsApplyResult` (its one document), else None."""
+    from schemas.es import EsApplyResult
+
+    if status.kind != "es_apply" or status.state != "done" or not status.result:
+        return None
+    return EsApplyResult.model_validate(status.result)
 
 
 def cmd_jobs(args: argparse.Namespace) -> None:

@@ -266,9 +266,19 @@ def test_the_readme_apply_command_runs_as_written(stack: Stack, learned: JobStat
         main([*shlex.split(command)[1:], "--connect", stack.endpoint, "--prefix", stack.prefix])
     except SystemExit as exc:
         assert exc.code in (0, None)
-    out = capsys.readouterr().out
-    result = EsApplyResult.model_validate(json.loads(out)["result"])  # one JSON document
+    captured = capsys.readouterr()
+    result = EsApplyResult.model_validate_json(captured.out)  # one EsApplyResult document
     assert result.neighbours and result.position_error_mm >= 0
+    warned = "the command is extrapolated" in captured.err
+    assert warned == result.extrapolated  # a warning on stderr exactly when extrapolated
+    far = command.replace("goal.pose='[20,0,0,0,0,0]'", "goal.pose='[20,60,0,0,0,0]'")
+    try:
+        main([*shlex.split(far)[1:], "--connect", stack.endpoint, "--prefix", stack.prefix])
+    except SystemExit as exc:
+        assert exc.code in (0, None)
+    captured = capsys.readouterr()
+    assert EsApplyResult.model_validate_json(captured.out).extrapolated
+    assert "warning: the query lies outside the table" in captured.err
 
 
 def test_the_readme_table_command_is_a_valid_spec() -> None:
