@@ -92,7 +92,7 @@ def _read_csv(path: Path) -> tuple[np.ndarray, tuple[str, ...], Where]:
     lines: list[int] = []
     order: list[int] | None = None
     names: tuple[str, ...] = ()
-    for number, raw in enumerate(path.read_text().splitlines(), start=1):
+    for number, raw in enumerate(path.read_text(encoding="utf-8-sig").splitlines(), start=1):
         text = raw.strip()
         if not text or text.startswith("#"):
             continue

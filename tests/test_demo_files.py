@@ -212,3 +212,11 @@ def test_a_drop_too_early_to_fit_stores_nothing_even_with_keep_failed():
                                         stable=False, intact=False, trace=trace))
     assert learner.done and learner.take_primitives() == []
     assert "dropped 0.03 s into the motion; too few frames" in learner.failure
+
+
+def test_a_csv_saved_with_a_byte_order_mark_reads_as_without(tmp_path):
+    """Spreadsheets write UTF-8 with a byte-order mark; its header is the same header."""
+    plain = write_csv(tmp_path / "plain.csv", example_rows())
+    marked = tmp_path / "marked.csv"
+    marked.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    assert motion_from_file(marked) == motion_from_file(plain)
