@@ -58,7 +58,27 @@ class Error(Wire):
             # the name it was meant to be is then missing: one mistake, not two
             errors = [e for e in errors if not (e["type"] == "missing" and near is not None
                                                 and ".".join(map(str, e["loc"])) == near)]
+        short = _short_list(errors)
+        if short is not None:
+            loc, problem, errors = short
         more = len(errors) - 1
         suffix = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
         return cls(code=ErrorCode.INVALID, message=f"{loc or 'payload'}: {problem}{suffix}",
                    field=loc or None)
+
+
+def _short_list(errors: list[Any]) -> tuple[str, str, list[Any]] | None:
+    """A fixed-length list given too few items (pydantic reports each missing index) as one
+    problem: (the list's field, "3 values given, 6 wanted", the errors left)."""
+    first = errors[0]
+    loc = tuple(first.get("loc", ()))
+    if first["type"] != "missing" or not loc or not isinstance(loc[-1], int):
+        return None
+    parent = loc[:-1]
+    mine = [e for e in errors if e["type"] == "missing" and tuple(e["loc"])[:-1] == parent
+            and isinstance(e["loc"][-1], int)]
+    wanted = max(e["loc"][-1] for e in mine) + 1
+    given = min(e["loc"][-1] for e in mine)
+    rest = [e for e in errors if e not in mine]
+    return (".".join(map(str, parent)), f"{given} values given, {wanted} wanted",
+            [first, *rest])

@@ -158,3 +158,15 @@ def test_a_wildcard_query_changes_nothing_and_every_queryable_it_reaches_refuses
     assert ([j.job_id for j in dx.jobs()], dx.store.list()) == before
     assert job.status().state == JobState.RUNNING  # not cancelled
     job.cancel()
+
+
+def test_a_list_of_the_wrong_length_is_one_problem_saying_how_many():
+    from schemas.jobs import JOB_SPEC
+
+    for pose, message in (([25, 0, 0], "3 values given, 6 wanted"),
+                          ([1] * 8, "Tuple should have at most 6 items after validation, not 8")):
+        with pytest.raises(ValueError) as exc:
+            JOB_SPEC.validate_python({"kind": "es_primitive", "goal": {"pose": pose}})
+        error = Error.from_validation(exc.value, JOB_SPEC)
+        assert error.message == f"es_primitive.goal.pose: {message}"
+        assert error.field == "es_primitive.goal.pose"
