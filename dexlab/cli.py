@@ -202,15 +202,34 @@ def _kind_help(kind: str) -> str:
              f"{kind}: {summary(model)}", "",
              "parameters (--param NAME=VALUE; VALUE is JSON where it parses, else a string):"]
     for p in rows:
-        default = "required" if p.required else f"default {json.dumps(p.default)}"
-        if len(default) > 60:
-            default = default[:57] + "..."
+        shown = json.dumps(p.default)
+        default = ("required" if p.required else f"default {shown}" if len(shown) <= 56
+                   else "default:")
         units = f" [{p.units}]" if p.units else ""
         lines.append(f"  {p.name:<{width}}  {p.type}{units}  {default}")
+        if default == "default:":  # a long default in full, wrapped, never cut
+            lines += textwrap.wrap(shown, 96, initial_indent=" " * 8, subsequent_indent=" " * 8)
         if p.description:
             lines += textwrap.wrap(p.description, 96, initial_indent=" " * 6,
                                    subsequent_indent=" " * 6)
+        if p.items is not None:
+            lines += _item_help(p.items)
     return "\n".join(lines)
+
+
+def _item_help(model: type) -> list[str]:
+    """The fields of a list's items (type, units, default, meaning), under the list."""
+    from schemas.params import params, summary
+
+    lines = textwrap.wrap(f"each item, a {model.__name__}: {summary(model)}", 96,
+                          initial_indent=" " * 6, subsequent_indent=" " * 8)
+    for q in params(model):
+        default = "required" if q.required else f"default {json.dumps(q.default)}"
+        units = f" [{q.units}]" if q.units else ""
+        lines += textwrap.wrap(f"{q.name}: {q.type}{units}, {default}. {q.description}"
+                               .rstrip(), 96,
+                               initial_indent=" " * 8 + "- ", subsequent_indent=" " * 10)
+    return lines
 
 
 def _unknown(doc: dict[str, Any], valid: set[str], prefix: str = "") -> list[str]:

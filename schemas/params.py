@@ -13,6 +13,7 @@ from typing import Any, Union, get_args, get_origin
 
 from pydantic import BaseModel, TypeAdapter
 from pydantic.errors import PydanticInvalidForJsonSchema, PydanticUserError
+from pydantic_core import to_jsonable_python
 
 _UNIT_SUFFIXES = {"_g_cm3": "g/cm^3", "_mm": "mm", "_cm": "cm", "_deg": "deg", "_rad": "rad",
                   "_s": "s", "_ms": "ms", "_hz": "Hz", "_n": "N", "_g": "g", "_px": "px"}
@@ -31,6 +32,8 @@ class Param:
     default: Any
     units: str
     description: str
+    items: type[BaseModel] | None = None
+    """The model of each item, for a list of models (its fields are the items' fields)."""
 
 
 def kinds(union: Any, tag: str = "kind") -> dict[str, type[BaseModel]]:
@@ -65,8 +68,18 @@ def _properties(model: type[BaseModel]) -> tuple[dict[str, Any], dict[str, Any]]
 
 
 def _dump(value: Any) -> Any:
-    return value.model_dump(mode="json") if isinstance(value, BaseModel) else json.loads(
-        json.dumps(value, default=str))
+    """A default as the JSON a user would write (models, in lists too, as objects)."""
+    return to_jsonable_python(value, fallback=str)
+
+
+def _item_model(annotation: Any) -> type[BaseModel] | None:
+    """The model each item of a `list[Model]` (or `list[Model] | None`) field holds."""
+    options = get_args(annotation) if get_origin(annotation) in (Union, UnionType) else (
+        annotation,)
+    for option in options:
+        if get_origin(option) is list and (args := get_args(option)):
+            return _nested_model(args[0])
+    return None
 
 
 def params(model: type[BaseModel], prefix: str = "",
@@ -91,7 +104,8 @@ def params(model: type[BaseModel], prefix: str = "",
             continue
         text = field.description or ""
         out.append(Param(dotted, describe_type(props.get(name, {}), _properties(model)[1]),
-                         required, default, _units(name, text), text))
+                         required, default, _units(name, text), text,
+                         _item_model(field.annotation)))
     return out
 
 

@@ -104,6 +104,23 @@ def test_kind_help_lists_dotted_parameters_from_the_schema():
     assert "scene.object.size_mm 3 numbers [mm]" in text and " kind " not in text
 
 
+def test_kind_help_shows_long_defaults_whole_and_the_fields_of_list_items():
+    for kind, list_param, item in (("es_table", "objects", "ObjectSpec"),
+                                   ("novelty_explore", "objects", "ShapeSpec")):
+        out = dexlab("submit", kind, "--help")
+        assert out.returncode == 0 and "..." not in out.stdout.split("\n", 1)[1]  # no cut
+        squeezed = "".join(out.stdout.split())
+        model = params.kinds(JobSpec)[kind]
+        for p in params.params(model):
+            assert "".join(json.dumps(p.default).split()) in squeezed, (kind, p.name)
+        assert f"each item, a {item}:" in out.stdout, kind
+        (listed,) = [p for p in params.params(model) if p.name == list_param]
+        for q in params.params(listed.items):
+            assert f"- {q.name}: {q.type}" in out.stdout, (kind, q.name)
+    shapes = dexlab("submit", "novelty_explore", "--help").stdout
+    assert "convex polygon" in shapes and "counter-clockwise" in shapes
+
+
 def test_an_unreachable_router_is_one_line_and_exit_code_2():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     for args in (("jobs",), ("store", "list", "--json"), ("submit", "null", "--wait")):
