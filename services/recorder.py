@@ -21,7 +21,7 @@ when it was first asked about (its final event put while no recorder was up) end
 event made from the job's status.
 At most `max_open` files are open: an idle or least recently used one is finished and the
 job's next message starts `<job>.partN.mcap`. Open files are flushed every
-`flush_s` so a crash keeps most of the record (FACTS.md: unfinished files need `NonSeekingReader`).
+`flush_s` so a crash keeps most of the record (an unfinished file reads with `NonSeekingReader`).
 Each recorder also lists and serves the files it wrote on the bus (`services.records_api`), for
 dashboards elsewhere.
 """

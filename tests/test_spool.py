@@ -56,3 +56,31 @@ def test_a_batch_put_again_max_resends_times_unacknowledged_is_dropped_and_count
     assert names(spool.due([Shard()], now=2.0)) == ["b"]
     assert names(spool.due([Shard()], now=3.0)) == [] and spool.dropped == 1
     assert len(spool) == 0 and spool.bytes == 0
+
+
+def test_only_a_recorders_word_on_this_workers_own_key_empties_its_spool(bus):
+    """An acknowledgement put on a wildcard (`recorder/acks/*`) names no worker: ignored."""
+    import time
+
+    from schemas.codec import encode
+    from schemas.keys import Keys
+    from schemas.trials import RecordingAcks
+    from workers.spool import Redelivery
+
+    keys = Keys("dexlab/spool")
+    worker, other = bus
+    spool = Spool()
+    redelivery = Redelivery(worker, keys, "w-1", spool).start()
+    try:
+        for name in ("b0", "b1"):
+            spool.add(name, "j-1", b"{}")
+        acks = encode(RecordingAcks(batches=["b0", "b1"]))
+        other.put(keys.recording_acks("*"), acks)
+        other.put(keys.recording_acks("w-2"), acks)  # another worker's
+        other.put(keys.recording_acks("w-1"), encode(RecordingAcks(batches=["b1"])))
+        deadline = time.monotonic() + 30
+        while spool.acked < 1 and time.monotonic() < deadline:  # in order on one link
+            time.sleep(0.02)
+        assert spool.acked == 1 and names(spool.due([Shard()])) == ["b0"]
+    finally:
+        redelivery.close()

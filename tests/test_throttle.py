@@ -103,6 +103,7 @@ def test_a_thousand_malformed_batches_are_a_few_lines_and_the_job_goes_on(orches
                                                                           caplog):
     st, orch = orchestrator
     caplog.set_level(logging.WARNING, "orchestrator.service")
+    orch.warn.every_s = 3600.0  # one interval however slow the machine: the count is exact
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:
         job = dx.submit(NullJob(trials=4, width=4))
         key = st.keys.trial_results(job.id)
@@ -121,4 +122,4 @@ def test_a_thousand_malformed_batches_are_a_few_lines_and_the_job_goes_on(orches
         worker.die()
     orch.warn.flush()
     said = counts(caplog, what)
-    assert sum(said) == 1000 and 1 <= len(said) <= 3, said
+    assert said == [1, 999]  # the first at once, the rest as one line with their count

@@ -210,6 +210,8 @@ class Redelivery:
             self.spool.add(name, job_id, body)
 
     def _on_acks(self, sample: zenoh.Sample) -> None:
+        if not Keys.is_concrete(str(sample.key_expr)):
+            return  # a wildcard put is every worker's, so no recorder's word to this one
         try:
             acks = decode(RecordingAcks, sample.payload.to_bytes())
         except WireError as exc:
