@@ -281,10 +281,12 @@ def _spec_doc(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _row(s: Any) -> str:
-    """One line of a job's status, as `dexlab jobs` lists it."""
+    """One line of a job's status, as `dexlab jobs` lists it, then its learner's message (a
+    DMP job's task error, a stop's reason) when it has one."""
     p = s.progress
     return (f"{s.job_id}  {s.kind:16s} {s.state:9s} {p.done}/{p.total} {p.unit:12s} "
-            f"trials={s.trials_done} failed={s.trials_failed}  {s.name}")
+            f"trials={s.trials_done} failed={s.trials_failed}  {s.name}"
+            + (f"  [{p.message}]" if p.message else ""))
 
 
 def _show_status(s: Any) -> None:

@@ -20,7 +20,7 @@ from bus.shards import Shard
 from orchestrator.driver import JobDriver
 from orchestrator.jobdb import JobRow
 from orchestrator.learners import LEARNERS
-from orchestrator.learners.base import TableLearner
+from orchestrator.learners.base import MemoryLearner, TableLearner
 from schemas.codec import decode
 from schemas.errors import Error, ErrorCode
 from schemas.jobs import (
@@ -97,6 +97,9 @@ class JobsApi:
         if isinstance(cls, TableLearner):
             for kind, table in cls.required_tables(spec):
                 primitives.update((p.id, p) for p in self._fetch_table(kind, table))
+        if isinstance(cls, MemoryLearner):
+            for kind, table in cls.memory_tables(spec):
+                primitives.update((p.id, p) for p in self._fetch_table(kind, table, True))
         try:
             learner = cls.create(spec, primitives)
         except (ValueError, KeyError) as exc:
@@ -114,8 +117,10 @@ class JobsApi:
             raise DexlabError(Error(code=exc.code, field="primitive",
                                     message=f"needed primitive {primitive_id!r}: {exc}")) from None
 
-    def _fetch_table(self, kind: str, table: str) -> list[Primitive]:
-        """Every `kind` primitive of `table`; not_found naming `table` when there is none."""
+    def _fetch_table(self, kind: str, table: str, may_be_empty: bool = False
+                     ) -> list[Primitive]:
+        """Every `kind` primitive of `table`; not_found naming `table` when there is none,
+        unless it `may_be_empty`."""
         try:
             found = request(self.session, self.keys.store("list"),
                             ListQuery(kind=kind, table=table, limit=100_000), PrimitiveList,
@@ -123,7 +128,7 @@ class JobsApi:
         except DexlabError as exc:
             raise DexlabError(Error(code=exc.code, field="table",
                                     message=f"needed table {table!r}: {exc}")) from None
-        if not found:
+        if not found and not may_be_empty:
             raise DexlabError(Error(code=ErrorCode.NOT_FOUND, field="table",
                                     message=f"table {table!r} holds no {kind!r} primitives"))
         return found

@@ -385,7 +385,7 @@ class JobDriver:
             ).encode()))
         for prim in primitives:
             record = Primitive(
-                id=f"{job.row_id}.{prim.key}", table=prim.table, quality=prim.quality,
+                id=prim.id or f"{job.row_id}.{prim.key}", table=prim.table, quality=prim.quality,
                 provenance=Provenance(job_id=job.row_id, job_kind=job.spec.kind,
                                       settings=job.spec.model_dump(mode="json"),
                                       created_at=time.time()),

@@ -42,7 +42,18 @@ def _v1_to_v2(kind: str, state: State) -> State:
     return state
 
 
-STEPS: dict[int, Callable[[str, State], State]] = {0: _v0_to_v1, 1: _v1_to_v2}
+def _v2_to_v3(kind: str, state: State) -> State:
+    """A novelty shape gained `stored_id` (the store's id of a shape the job started from),
+    `met` (whether the job has seen it) and `unpushed` (the faces its object left unpushed, and
+    why): a v2 job started with an empty memory, so none is stored, every one was met, and
+    what it left unpushed was not recorded (None)."""
+    if kind == "novelty_explore":
+        state = {**state, "shapes": [{"stored_id": None, "met": True, "unpushed": None, **s}
+                                     for s in state.get("shapes", [])]}
+    return state
+
+
+STEPS: dict[int, Callable[[str, State], State]] = {0: _v0_to_v1, 1: _v1_to_v2, 2: _v2_to_v3}
 """STEPS[v] turns version v into version v + 1."""
 
 
@@ -54,8 +65,16 @@ def _spec_v1_to_v2(kind: str, spec: State) -> State:
     return spec
 
 
+def _spec_v2_to_v3(kind: str, spec: State) -> State:
+    """A novelty job gained `memory`; one started before began with an empty memory, so it is
+    shown as `fresh`, as it ran."""
+    if kind == "novelty_explore" and "memory" not in spec:
+        spec = {**spec, "memory": "fresh"}
+    return spec
+
+
 SPEC_STEPS: dict[int, Callable[[str, State], State]] = {0: lambda kind, spec: spec,
-                                                        1: _spec_v1_to_v2}
+                                                        1: _spec_v1_to_v2, 2: _spec_v2_to_v3}
 """SPEC_STEPS[v] turns a job spec stored beside a version-v checkpoint into version v + 1."""
 
 

@@ -2,7 +2,7 @@
 
 Poses are the paper's 9 numbers (section III): position (m, hand frame), then the first two
 axes of the rotation matrix; the third axis is their cross product. Forces are in newtons and
-spring stiffness in N/m (the paper's own units were uncalibrated; FACTS.md).
+spring stiffness in N/m (the paper's own units were uncalibrated; docs/facts.md).
 """
 
 from __future__ import annotations
@@ -227,8 +227,12 @@ class DmpDemoResult(TrialResultBase):
     """The recorded virtual-frame trajectory (eq. 1) with its timestamps."""
 
     kind: Literal["dmp_demo"] = "dmp_demo"
-    times_s: list[float]
+    times_s: list[float] = Field(description="From 0 at the motion's start to its end (the "
+                                 "operator's last time); the hold after it is not recorded.")
     frames: list[list[float]] = Field(description="(T, 9) virtual frames in the hand frame.")
+    task_goal: list[float] | None = Field(
+        None, description="The demonstration's task goal: the observed start frame carried "
+        "along the operator's whole motion (where the motion meant the virtual frame to end).")
     stable: bool
     intact: bool
     lost_contact_s: list[float] = Field(
@@ -312,19 +316,51 @@ class DmpConditions(JobSpecBase):
         default_factory=lambda: VsfSettings(adaptive_gain=25.0),
         description="The paper's chosen setting (K_k 0.001, by dexlab.reproduce.solak's "
         "scale), starting at the setpoint.")
-    start_offset_mm: Vec3 = Field((0.0, 0.0, 0.0), description="New start, relative to the "
-                                  "demonstration's start (the object is placed there).")
-    goal_offset_mm: Vec3 | None = Field(None, description="New goal position relative to the "
-                                        "demonstration's start; None keeps the demonstrated.")
+    start_offset_mm: Vec3 = Field((0.0, 0.0, 0.0), description=(
+        "Shift of the planned start from the demonstration's start (mm); the object is placed "
+        "as in the demonstration moved by it. The grasp then settles under these settings: "
+        "adaptive springs squeeze about three times harder than the demonstration's static "
+        "400 N/m and push object and fingertips about 7.5 mm along +x (the defaults), so "
+        "the observed start (the result's `start`, with `planned_start` and `start_shift_mm`) "
+        "is not the planned one. The reproduction starts from the observed start."))
+    goal_offset_mm: Vec3 | None = Field(None, description=(
+        "Absolute goal position, measured from the demonstration's start (mm); None keeps the "
+        "demonstrated goal. Not with goal_shift_mm."))
+    goal_shift_mm: Vec3 | None = Field(None, description=(
+        "Goal shift from the demonstrated goal (mm, hand frame): [0, 0, -10] ends the same "
+        "motion 1 cm further along the hand's -z; a refined DMP's corrected goal moves with it. "
+        "Not with goal_offset_mm."))
     goal_rotation_rpy_deg: Vec3 | None = Field(None, description="New goal rotation relative "
                                                "to the start; None keeps the demonstrated.")
-    duration_s: Finite | None = Field(None, gt=0, le=60, description="None keeps the "
-                                      "demonstration's duration.")
+    duration_s: Finite | None = Field(None, gt=0, le=60, description=(
+        "The reproduction's duration (s); None keeps the demonstration's (the DMP's tau_s). "
+        "Not with duration_scale."))
+    duration_scale: Finite | None = Field(None, gt=0, le=10, description=(
+        "The demonstration's duration times this (2 is twice as slow); at most 60 s in all. "
+        "Not with duration_s."))
     goal_frame: Literal["hand", "start"] = Field(
         "hand", description="hand: the goal stays where it is in the hand frame; start: "
         "the whole motion moves with the grasp's start.")
     n_samples: int = Field(301, ge=2, le=20_000,
                            description="Samples of the reproduced trajectory.")
+
+    @field_validator("goal_shift_mm")
+    @classmethod
+    def _shift_or_offset(cls, shift: tuple[float, float, float] | None,
+                         info: ValidationInfo) -> tuple[float, float, float] | None:
+        if shift is not None and info.data.get("goal_offset_mm") is not None:
+            raise ValueError("give goal_offset_mm (the goal, measured from the demonstration's "
+                             "start) or goal_shift_mm (a shift of the demonstrated goal), not "
+                             "both")
+        return shift
+
+    @field_validator("duration_scale")
+    @classmethod
+    def _scale_or_seconds(cls, scale: float | None, info: ValidationInfo) -> float | None:
+        if scale is not None and info.data.get("duration_s") is not None:
+            raise ValueError("give duration_s (seconds) or duration_scale (of the "
+                             "demonstration's duration), not both")
+        return scale
 
 
 class DmpReproduceJob(DmpConditions):
@@ -365,7 +401,8 @@ class DmpPrimitiveData(Wire):
     offsets: list[list[float]] = Field(description="(9, N) local line offsets b_i (LWR).")
     y0: list[float]
     goal: list[float]
-    tau_s: float
+    tau_s: float = Field(description="The DMP's duration (s): the demonstration's, from the "
+                         "operator motion's first time to its last (a file's own duration).")
     demo_times_s: list[float]
     demo_frames: list[list[float]]
     grasp: DmpGrasp

@@ -206,9 +206,21 @@ class OptimizerSpec(Wire):
         "lambda: every generation on the last `window` generations' success rate (section "
         "2.2 read literally; the behaviour before issue 14), or once every `window` "
         "generations on that window's rate (Rechenberg, Schwefel; BENCHMARKS.md).")
-    threshold: Finite = Field(-25.0, le=0, description="Stop once the parent's f reaches this.")
+    threshold: Finite = Field(-25.0, le=0, description="Stop once the parent's f reaches this "
+                              "(as `stop_rule` confirms it).")
+    stop_rule: Literal["confirmed", "single"] = Field(
+        "confirmed", description="confirmed: when the optimiser reaches the threshold, its "
+        "recommended command is measured `confirmations` more times with fresh seeds and the "
+        "entry stops only if every one of those readings meets the threshold (their mean f is "
+        "the stored f); otherwise the optimiser is told their mean and searches on (issue "
+        "25). single: stop on the one reading that crossed it, then measure once more (the "
+        "paper's rule).")
+    confirmations: int = Field(3, ge=1, le=20, description="Fresh-seed re-measurements a "
+                               "confirmed stop takes (stop_rule 'confirmed'); each command is "
+                               "confirmed once, a rejected one searched on from.")
     max_generations: int = Field(200, ge=1, le=10_000, description="Stop after this many "
-                                 "generations if the threshold is not reached.")
+                                 "generations if the threshold is not reached (a confirmation "
+                                 "that fails on the last one ends the entry unreached).")
     x0: list[Finite] | None = Field(None, description="Starting command; None is zeros.")
     precondition: bool = Field(
         False, description="Beyond the paper (issue 14): first run 2 x 6 probe trials at x0, "
@@ -279,15 +291,29 @@ class EsPrimitiveJob(JobSpecBase):
         return self
 
 
+TABLE_OBJECTS = (ObjectSpec(), ObjectSpec(size_mm=(60, 50, 40)))
+"""The default table's prototypes: the default 40 mm box and a 50 mm one (width along y, the
+thumb-fingers axis), so that a box in between (the README's 45 mm one) is interpolated."""
+TABLE_GOALS = (EsGoal(pose=(20, 0, 0, 0, 0, 0), name="+x"),
+               EsGoal(pose=(-20, 0, 0, 0, 0, 0), name="-x"),
+               EsGoal(pose=(0, 20, 0, 0, 0, 0), name="+y"),
+               EsGoal(pose=(0, -20, 0, 0, 0, 0), name="-y"),
+               EsGoal(pose=(25, 0, 0, 0, 0, 0), name="+x 25"))
+"""The default table's goals: 20 mm each way in x and y, and 25 mm in x (the default goal of
+`es_primitive` and `es_apply`), so that the README's lookups land on or between entries."""
+
+
 class EsTableJob(JobSpecBase):
     """Learn a primitive table: every prototype object x every goal, in parallel."""
 
     kind: Literal["es_table"] = "es_table"
     hand: HandSpec = HandSpec()
-    objects: list[ObjectSpec] = Field(default_factory=lambda: [ObjectSpec()], min_length=1,
-                                      max_length=64, description="The prototype objects.")
-    goals: list[EsGoal] = Field(default_factory=lambda: [EsGoal(pose=(25, 0, 0, 0, 0, 0))],
-                                min_length=1, max_length=64,
+    objects: list[ObjectSpec] = Field(
+        default_factory=lambda: [o.model_copy(deep=True) for o in TABLE_OBJECTS], min_length=1,
+        max_length=64, description="The prototype objects.")
+    goals: list[EsGoal] = Field(default_factory=lambda: [g.model_copy(deep=True)
+                                                         for g in TABLE_GOALS], min_length=1,
+                                max_length=64,
                                 description="The goals, each learned on every object.")
     optimizer: OptimizerSpec = OptimizerSpec()
     weights: list[Finite] = Field(

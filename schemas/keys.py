@@ -1,4 +1,4 @@
-"""Every zenoh key expression Dexlab uses, under one configurable prefix (ARCHITECTURE.md)."""
+"""Every zenoh key expression Dexlab uses, under one configurable prefix (docs/architecture.md)."""
 
 from __future__ import annotations
 

@@ -11,9 +11,11 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
 from schemas.base import Finite, JobSpecBase, TrialRequestBase, TrialResultBase, Wire
+from schemas.polygons import polygon_problem
 from schemas.recording import RecordRequest, TrialRecording
 
 Point = tuple[Finite, Finite]
@@ -29,50 +31,73 @@ _MEASURE_DOC = ("Eq. 1's form: i1, i2, i3 (OpenCV's matchShapes I1..I3) or paper
 _THRESHOLD_DOC = ("Eq. 1 at most this (and the same vertex count and outline signature) is the "
                   "same shape; None: the measure's measured threshold (i1 0.1, i2 0.5, i3 0.1, "
                   "paper 0.15).")
+POLYGON_DOC = ("Corners (x, z mm), counter-clockwise (a clockwise list is refused, not "
+               "reversed): any simple polygon, convex or not (an L, a U), 5-150 mm across; no "
+               "crossing or touching sides, no repeated points, no corner on a straight side.")
 SimilarCount = Literal["primitive", "object"]
 """Whose movements eq. 3's C ("the number of times a similar movement has occurred") counts:
 `object`, every movement like a known primitive of the shape so far; `primitive`, those like
 the one primitive the movement merged into (orchestrator/novelty/rules.py argues the reading)."""
 DEFAULT_SIMILAR_COUNT: SimilarCount = "object"
+MemoryMode = Literal["store", "fresh"]
+"""Where a novelty job's shape memory starts: the shapes stored in its table, or empty."""
+_MEMORY_DOC = ("store: start from the shapes earlier jobs stored in `table`, with their push "
+               "primitives and novelty: a known object is recognised on its first look, only "
+               "what it lacks is explored (faces never pushed where the finger reaches them, "
+               "or more if a push finds something new), and its stored shape is updated in "
+               "place; fresh: an empty memory, every object explored anew and stored as a new "
+               "shape.")
+UnpushedReason = Literal["mirror_twin", "blocked", "on_the_mat", "boring", "out_of_reach",
+                         "ended"]
+"""Why a face was never pushed when its object's exploration ended (UnpushedFace)."""
+_UNPUSHED_DOC = (
+    "The rule that let the object end with this face never pushed: mirror_twin, its mirror "
+    "twin was explored and lends it its primitives mirrored (section 4's symmetry); blocked, "
+    "a concave outline's notch hides it from the tip; on_the_mat, it lay on the mat (its "
+    "outward normal points down) in the last view, so the finger cannot push it (Table 1's "
+    "bottom face); boring, its novelty was under face_boredom before it was tried; "
+    "out_of_reach, the finger could not approach it in the last view (section 4: faces in "
+    "unreachable positions are ignored); ended, the object's exploration ended otherwise "
+    "(max_trials, failed trials, no reachable face) before its turn.")
 _SIMILAR_COUNT_DOC = ("Eq. 3's C: object counts every similar movement seen on the shape (the "
                       "reading Tables 1 and 3 fit), primitive only those like the primitive "
                       "merged into.")
 _SIGNATURE_DOC = ("Also require the outlines' interior angles (within 5 deg) and sides (within "
                   "2% of the perimeter) to agree; False: eq. 1 and the vertex count alone, the "
-                  "paper's rule, which takes near-equal moments (a trapezoid and the block) for "
-                  "one shape.")
+                  "paper's rule, which compares moments only and so takes outlines of near-equal "
+                  "moments for one shape, as the paper says it does, not a bug: a trapezoid, a "
+                  "kite (eq. 1 I3 0.02-0.06 from the block as the camera sees them, under 0.1) "
+                  "or the rhombus whose diagonals are the block's sides (identical invariants) "
+                  "is the block, on the first look or any later one.")
 
 
 class ShapeSpec(Wire):
-    """A prism whose cross-section in the plane is a convex polygon (x, z mm, counter-clockwise).
+    """A prism whose cross-section in the plane is a simple polygon, convex or not (x, z mm).
 
-    The builder re-centres the polygon on its area centroid, so a pose is the centroid's.
+    The builder re-centres the polygon on its area centroid, so a pose is the centroid's; a
+    concave outline (an L, a U) is built of convex parts (workers/scenes/convex_parts.py).
     """
 
     name: str = Field("block", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")
     polygon_mm: list[Point] = Field(
         default_factory=lambda: [(13.0, -19.0), (13.0, 19.0), (-13.0, 19.0), (-13.0, -19.0)],
-        min_length=3, max_length=24)
+        min_length=3, max_length=24, description=POLYGON_DOC)
     depth_mm: Finite = Field(30.0, ge=5, le=200, description="Extent along the view axis.")
     density_g_cm3: Finite = Field(0.6, gt=0, le=20, description="0.6: the probe's 18 g block.")
     color: Literal["white", "yellow"] = "white"
 
-    @model_validator(mode="after")
-    def _convex_ccw(self) -> ShapeSpec:
-        pts = self.polygon_mm
-        n = len(pts)
-        crosses = []
-        for i in range(n):
-            (x0, z0), (x1, z1), (x2, z2) = pts[i], pts[(i + 1) % n], pts[(i + 2) % n]
-            crosses.append((x1 - x0) * (z2 - z1) - (z1 - z0) * (x2 - x1))
-        if min(crosses) <= 0:
-            raise ValueError("polygon_mm: give a convex polygon, counter-clockwise, no repeats")
+    @field_validator("polygon_mm")
+    @classmethod
+    def _simple_ccw(cls, pts: list[Point]) -> list[Point]:
+        problem = polygon_problem(pts)
+        if problem is not None:
+            raise PydanticCustomError("polygon", problem)
         xs = [p[0] for p in pts]
         zs = [p[1] for p in pts]
         if max(max(xs) - min(xs), max(zs) - min(zs)) > 150 or min(
                 max(xs) - min(xs), max(zs) - min(zs)) < 5:
-            raise ValueError("polygon_mm: the shape must be 5-150 mm across")
-        return self
+            raise PydanticCustomError("polygon", "the shape must be 5-150 mm across")
+        return pts
 
 
 def regular_polygon(name: str, sides: int, radius_mm: float, **kw: object) -> ShapeSpec:
@@ -144,10 +169,15 @@ class SomMap(Wire):
         return self
 
 
+MAX_KNOWN_SHAPES = 256
+"""Known shapes one push request carries at most (a job's stored ones and its own)."""
+
+
 class KnownShape(Wire):
     """A shape of the memory, as its polygon in the image, for matchShapes."""
 
-    key: str = Field(min_length=1, max_length=100)
+    key: str = Field(min_length=1, max_length=200, description="A stored shape's id, or the "
+                     "job's key for a shape it met first.")
     vertices_px: list[Point] = Field(min_length=3, max_length=64)
 
 
@@ -231,7 +261,7 @@ class NoveltyPushRequest(TrialRequestBase):
     face: int | None = Field(None, ge=0, le=63)
     ratio: Finite = Field(0.5, ge=0, le=1, description="0 and 1: the face's end points.")
     som: SomMap | None = None
-    known_shapes: list[KnownShape] = Field(default_factory=list, max_length=256)
+    known_shapes: list[KnownShape] = Field(default_factory=list, max_length=MAX_KNOWN_SHAPES)
     match_threshold: Finite | None = Field(None, ge=0, le=100, description=_THRESHOLD_DOC)
     match_measure: ShapeMeasure = Field(DEFAULT_SHAPE_MEASURE, description=_MEASURE_DOC)
     match_signature: bool = Field(True, description=_SIGNATURE_DOC)
@@ -288,7 +318,9 @@ class SomCalibrateJob(JobSpecBase):
 class NoveltyExploreJob(JobSpecBase):
     """Explore each object by pushing its faces until bored (sections 2.3-2.4).
 
-    Objects are presented one after another ("wait for new object"); the shape memory persists.
+    Objects are presented one after another ("wait for new object"); the shape memory persists
+    across them and, with `memory` "store", across jobs (a known shape is extended, not
+    explored anew).
     """
 
     kind: Literal["novelty_explore"] = "novelty_explore"
@@ -314,6 +346,14 @@ class NoveltyExploreJob(JobSpecBase):
     ratio_range: tuple[Finite, Finite] = Field(
         (0.05, 0.95), description="Range of push points along a face (0 and 1: its ends).")
     table: str = Field("default", min_length=1, max_length=100)
+    memory: MemoryMode = Field("store", description=_MEMORY_DOC)
+
+
+class UnpushedFace(Wire):
+    """A face its object's exploration ended without pushing, and the rule that allowed it."""
+
+    face: int = Field(ge=0, le=63)
+    reason: UnpushedReason = Field(description=_UNPUSHED_DOC)
 
 
 class SomData(Wire):
@@ -344,9 +384,16 @@ class ShapeData(Wire):
     hu: list[float]
     face_novelty: list[float]
     object_novelty: float
-    primitive_keys: list[str]
+    primitive_keys: list[str] = Field(description="Its push primitives' keys: each is stored "
+                                      "at the shape's id with the key's tail after the shape's "
+                                      "key (`.p0`, `.m2`; shapes/stored.py).")
     trials: int
     bored: bool
+    pushed_faces: list[int] | None = Field(None, description="The faces pushed at least once "
+                                           "(None: stored before Dexlab kept them).")
+    unpushed_faces: list[UnpushedFace] | None = Field(
+        None, description="The faces never pushed when its last exploration ended, each with "
+        "the rule that allowed it (None: stored before Dexlab kept them).")
 
 
 class PushPrimitiveData(Wire):

@@ -118,7 +118,8 @@ def test_kind_help_shows_long_defaults_whole_and_the_fields_of_list_items():
         for q in params.params(listed.items):
             assert f"- {q.name}: {q.type}" in out.stdout, (kind, q.name)
     shapes = dexlab("submit", "novelty_explore", "--help").stdout
-    assert "convex polygon" in shapes and "counter-clockwise" in shapes
+    assert "any simple polygon, convex or not" in " ".join(shapes.split())
+    assert "counter-clockwise (a clockwise list is refused" in " ".join(shapes.split())
 
 
 def test_an_unreachable_router_is_one_line_and_exit_code_2():

@@ -22,6 +22,7 @@ import yaml
 
 from bus import DexlabError, open_session, request
 from client import Client
+from schemas.dmp import DmpDemonstrateJob, OperatorMotion
 from schemas.errors import ErrorCode
 from schemas.jobs import (
     CancelReply,
@@ -303,6 +304,19 @@ def test_cancel_from_the_page_cancels_the_job(page, dx: Client):
     pg.wait_for_selector(f'{row(job.id)}[data-state="cancelled"]')
     assert pg.is_hidden(f"{row(job.id)} button.cancel")
     assert f"{job.id}: cancelled" in pg.inner_text("#notice")
+    assert errors == []
+
+
+@needs_browser
+def test_a_dmp_jobs_task_error_is_shown_in_its_row(page, dx: Client):
+    pg, errors = page
+    job = dx.submit(DmpDemonstrateJob(motion=OperatorMotion(translation_mm=(-5.0, 0.0, 0.0),
+                                                            move_s=0.5, duration_s=0.8)))
+    status = job.wait(timeout=60)
+    assert status.state == JobState.DONE
+    text = (f"task error: e_p {status.result['e_p_cm']:.3f} cm, "
+            f"e_R {status.result['e_r_rad']:.3f} rad")
+    pg.wait_for_selector(f'{row(job.id)} .pmsg:text-is("{text}")')
     assert errors == []
 
 

@@ -100,6 +100,12 @@ def test_the_readme_command_runs_and_stores_the_dmp_of_the_file(stack, dx, capsy
             time.sleep(0.3)
     assert len(times) == result["samples"]
     np.testing.assert_allclose(frames, prim.data.demo_frames, atol=1e-6)
+    # the file's 3 s are the DMP's duration, and `dexlab jobs` lists the task error
+    assert prim.data.tau_s == pytest.approx(rows[-1, 0] - rows[0, 0], abs=1e-9)
+    main(["jobs", "--connect", stack.endpoint, "--prefix", stack.prefix])
+    (line,) = [x for x in capsys.readouterr().out.splitlines() if status["job_id"] in x]
+    assert line.endswith(f"  [task error: e_p {result['e_p_cm']:.3f} cm, "
+                         f"e_R {result['e_r_rad']:.3f} rad]")
 
 
 def test_a_millimetre_csv_is_refused_before_anything_is_submitted(stack, dx, capsys,

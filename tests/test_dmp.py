@@ -65,7 +65,7 @@ def test_duration_change_keeps_the_shape_in_time(fitted):
 
 
 def test_the_gating_really_gates():
-    # FACTS.md: the paper's rate left the gating at exactly 1; ours falls to 1% at the end.
+    # docs/facts.md: the paper's rate left the gating at exactly 1; ours falls to 1% at the end.
     assert gating(np.array([0.0]))[0] > 0.999
     assert gating(np.array([1.0]))[0] == pytest.approx(0.01, rel=1e-6)
     psi = kernels(np.linspace(0, 1, 5), 5)

@@ -42,7 +42,7 @@ def test_demo_trial_records_the_operator_motion(demo):
     assert demo.stable and demo.intact
     assert frames.shape == (len(times), 9)
     np.testing.assert_allclose(np.diff(times), 1 / 30, atol=0.003)
-    assert times[-1] == pytest.approx(SHORT.duration_s + 1.0, abs=0.04)  # the motion + hold
+    assert times[0] == 0.0 and times[-1] == SHORT.duration_s  # the motion, not the hold
     moved = (frames[-1, :3] - frames[0, :3]) * 1000
     assert moved[0] == pytest.approx(-5.0, abs=1.5)
     assert np.abs(moved[1:]).max() < 1.0

@@ -86,8 +86,10 @@ def test_table_reached_counts_the_stored_f_against_the_threshold(dx: Client, lea
 
 def test_reached_is_false_when_the_final_f_misses_although_the_optimiser_stopped() -> None:
     """The parent's f (best of noisy samples) met the threshold; the unselected final
-    measurement did not: the entry did not reach it."""
-    learner = EsPrimitiveLearner.create(EsPrimitiveJob(goal=GOALS[0]), {})
+    measurement did not: the entry did not reach it (the paper's single-reading stop; the
+    default confirmed stop is in tests/test_es_confirm.py)."""
+    learner = EsPrimitiveLearner.create(EsPrimitiveJob(
+        goal=GOALS[0], optimizer=OptimizerSpec(stop_rule="single")), {})
 
     def perceived(pose: list[float]) -> EsTrialResult:
         forces = [1.0, 0.5, 0.5, 0.5]

@@ -88,7 +88,11 @@ def test_primitive_converges_and_is_emitted_once() -> None:
     assert np.allclose(result["true_perception"][:3], [25, 0, 0], atol=3.0)
     assert result["goal_vector"][6:] == GRASP_FORCES.tolist()  # forces default to the grasp's
     assert len(result["history"]) == result["generations"] < 150
-    assert result["trials"] == 3 * result["generations"] + 1  # + the final measurement
+    # + the confirmations' re-measurements (3 each), the last of which is the stored f
+    assert result["stop_reason"] == "target confirmed"
+    assert result["confirm_trials"] == 3 * (result["confirm_failures"] + 1)
+    assert result["trials"] == 3 * result["generations"] + result["confirm_trials"]
+    assert result["f"] == pytest.approx(np.mean(result["f_readings"])) and result["f"] >= -25
     assert seen == sorted(seen) and seen[-1] == result["generations"]
     (prim,) = learner.take_primitives()
     assert learner.take_primitives() == []

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator.learners import LEARNERS
-from orchestrator.learners.base import Learner, PartedLearner, TableLearner
+from orchestrator.learners.base import Learner, MemoryLearner, PartedLearner, TableLearner
 from schemas.dmp import DmpDemonstrateJob, DmpRefineJob, DmpReproduceJob, OperatorMotion
 from schemas.es import EsApplyJob, EsGoal, EsPrimitiveJob, EsTableJob, ObjectSpec
 from schemas.jobs import JobSpec
@@ -71,9 +71,10 @@ def _create(kind: str, stored: dict[str, list[Primitive]], seed: int) -> tuple[J
     cls = LEARNERS[kind]
     by_id = {p.id: p for ps in stored.values() for p in ps}
     needed = {pid: by_id[pid] for pid in cls.required_primitives(spec)}
-    if isinstance(cls, TableLearner):
-        for pkind, table in cls.required_tables(spec):
-            needed.update((p.id, p) for p in stored.get(pkind, []) if p.table == table)
+    tables = [*(cls.required_tables(spec) if isinstance(cls, TableLearner) else []),
+              *(cls.memory_tables(spec) if isinstance(cls, MemoryLearner) else [])]
+    for pkind, table in tables:
+        needed.update((p.id, p) for p in stored.get(pkind, []) if p.table == table)
     return spec, cls.create(spec, needed)
 
 

@@ -61,7 +61,10 @@ def test_a_v0_novelty_shape_gains_twins_and_explores_every_face() -> None:
     assert unversioned_version("novelty_explore", state) == 0
     migrated = migrate_checkpoint("novelty_explore", state, None)
     assert migrated["shapes"][0]["twins"] == [0, 1, 2, 3]
-    assert {k: v for k, v in migrated["shapes"][0].items() if k != "twins"} == shape
+    later = {"twins", "stored_id", "met", "unpushed"}  # v3: none from the store, all met
+    assert {k: migrated["shapes"][0][k] for k in later - {"twins"}} == {
+        "stored_id": None, "met": True, "unpushed": None}
+    assert {k: v for k, v in migrated["shapes"][0].items() if k not in later} == shape
 
 
 def test_a_newer_checkpoint_is_refused_naming_both_versions() -> None:
@@ -104,7 +107,8 @@ def test_the_store_upgrades_an_old_file_keeps_a_copy_and_refuses_newer_rows(
                   ("j.e0", "es", "t", "j", -38.8, 1.0, json.dumps(body)))
     db = PrimitiveDB(path)
     got = db.get("j.e0")
-    assert got is not None and got.data.reached is False and got.schema_version == 2
+    assert got is not None and got.data.reached is False
+    assert got.schema_version == PRIMITIVE_VERSION
     assert len(db.es_index("t")) == 1
     assert (tmp_path / "primitives.sqlite.v1.bak").exists()
     with sqlite3.connect(tmp_path / "primitives.sqlite.v1.bak") as c:
@@ -157,7 +161,8 @@ def test_the_job_database_of_release_1_opens_with_unrecorded_versions(tmp_path: 
 def test_a_v1_novelty_spec_keeps_the_shape_rule_it_started_with() -> None:
     spec = {"kind": "novelty_explore", "som_id": "s", "match_threshold": 0.05}
     migrated = migrate_spec("novelty_explore", spec, None)
-    assert migrated == {**spec, "match_measure": "i1", "match_signature": False}
+    assert migrated == {**spec, "match_measure": "i1", "match_signature": False,
+                        "memory": "fresh"}  # v3: it began with an empty memory
     assert migrate_spec("novelty_explore", migrated, CHECKPOINT_VERSION) == migrated
     assert migrate_spec("es_table", {"kind": "es_table"}, 1) == {"kind": "es_table"}
 

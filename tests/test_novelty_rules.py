@@ -172,7 +172,9 @@ def test_explore_runs_until_bored_and_emits_shape_and_primitives(explored):
     assert obj["reason"] == "bored" and 0 < obj["pushes"] < spec.max_trials
     log = learner.s["log"]
     assert log[-1]["object_novelty"] < spec.object_boredom
-    assert all(r["object_novelty"] >= spec.object_boredom for r in log[:-1])
+    for i, r in enumerate(log[1:], start=1):  # under eq. 2's threshold only untried faces
+        if log[i - 1]["object_novelty"] < spec.object_boredom:
+            assert r["face"] not in {x["face"] for x in log[:i]}
     assert {r["evaluation"] for r in log} >= {"new_primitive", "similar"}
     for r in log:  # every logged change is Figure 3's, with eq. 3's C counted per object
         c = _similar_count(log, r, spec.similar_count)

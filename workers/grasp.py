@@ -1,6 +1,6 @@
 """A deterministic fingertip (precision) grasp of the ES scene's object, cached by scene hash.
 
-Recipe (FACTS.md, hand probes): put the object's centre `grasp_depth_mm` below the palm; for
+Recipe (docs/facts.md): put the object's centre `grasp_depth_mm` below the palm; for
 each finger find (planar IK, PIP = DIP) the posture whose tip touches the object at that depth;
 close every finger with gravity off (servo targets ramped over 0.6 s from 0.2 rad of MCP short of
 first contact to `squeeze_mm` past it, then held 0.4 s), switch gravity on and let the grasp sag for

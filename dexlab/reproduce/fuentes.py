@@ -139,9 +139,10 @@ QUICK = Budget(goals=("+x", "-z"), table_generations=60, compare_generations=60,
 def _learn_table(index: int, obj: ObjectSpec, goals: list[EsGoal], generations: int
                  ) -> dict[str, Any]:
     """Learn one prototype's row of table 1 with the modified ES, stopping at PAPER_THRESHOLD
-    (the paper's stopping rule: the first re-executed parent at the level its rows met)."""
+    (the paper's stopping rule: the first re-executed parent at the level its rows met, one
+    reading, not the confirmed stop learners default to)."""
     spec = EsTableJob(name=f"fuentes {obj.name}", seed=index, objects=[obj], goals=goals,
-                      optimizer=OptimizerSpec(threshold=PAPER_THRESHOLD,
+                      optimizer=OptimizerSpec(threshold=PAPER_THRESHOLD, stop_rule="single",
                                               max_generations=generations),
                       weights=WEIGHTS, noise=NOISE, table=TABLE_NAME)
     t0 = time.perf_counter()

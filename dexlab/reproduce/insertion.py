@@ -125,11 +125,12 @@ primitive, a quarter of that on a 2.5 mm press."""
 # --- learning the primitives ---------------------------------------------------------------
 
 def learn_primitive(name: str, generations: int, seed: int = 0) -> dict[str, Any]:
-    """Learn primitive `name` of PRIMITIVES on the peg without the hole (modified ES, sec. 2.2)."""
+    """Learn primitive `name` of PRIMITIVES on the peg without the hole (modified ES, sec. 2.2,
+    with the paper's single-reading stop)."""
     spec = EsPrimitiveJob(
         name=f"insertion {name}", seed=seed, scene=EsScene(object=PEG), goal=PRIMITIVES[name],
         optimizer=OptimizerSpec(sigma0=SIGMA0, lambda0=SIGMA0, threshold=THRESHOLD,
-                                max_generations=generations),
+                                stop_rule="single", max_generations=generations),
         weights=list(DEFAULT_WEIGHTS), noise=NOISE, table="insertion")
     t0 = time.perf_counter()
     result = run_local(EsPrimitiveLearner(spec), process_executor().run).result()

@@ -6,7 +6,7 @@ executors): one translation and one rotation demonstration, then the reproductio
 numbers, and Figure 2 (fingertip force magnitudes, adaptive against static).
 
 Units. The paper's stiffness and force values are not SI (its forces were sensor counts x 0.08;
-FACTS.md), so they are mapped with stated scales: stiffness K_sim = 400 N/m per paper unit
+docs/facts.md), so they are mapped with stated scales: stiffness K_sim = 400 N/m per paper unit
 (paper 20 -> 8000 N/m), force 0.08 N per paper unit (the fingers' setpoint 20 -> 1.6 N, the
 thumb's three times that, as the grasp's balance requires), and the stiffness gain
 K_k,sim = K_k,paper x 400 / 0.08 x 5 (their updates ran at each 1 kHz force reading, ours at
@@ -54,7 +54,7 @@ from workers.executors import EXECUTORS
 STIFFNESS_SCALE = 400.0
 """N/m per paper stiffness unit."""
 FORCE_SCALE = 0.08
-"""N per paper force unit (the authors' counts-to-force factor; FACTS.md): the fingers'
+"""N per paper force unit (the authors' counts-to-force factor; docs/facts.md): the fingers'
 setpoint 20 is about 1.6 N, the springs' squeeze at the default target stiffness 1100 N/m."""
 GAIN_SCALE = STIFFNESS_SCALE / FORCE_SCALE * 1000.0 / 200.0
 """K_k,sim per K_k,paper: stiffness and force scales, and 1 kHz updates against 200 Hz."""
@@ -184,7 +184,7 @@ def _angle(a: np.ndarray, b: np.ndarray) -> float:
 def _transform(result: dict[str, Any]) -> tuple[float, float, float]:
     """The planned total transform x_p (cm, along x) and x_R (rad), and the mean distance (cm)
     of the observed start frames from the planned start (the grasp settling)."""
-    start, goal = np.asarray(result["start"]), np.asarray(result["goal"])
+    start, goal = np.asarray(result["planned_start"]), np.asarray(result["goal"])
     drift = [np.linalg.norm(np.asarray(t["start_frame"][:3]) - start[:3]) * 100
              for t in result["trials"] if t is not None]
     return float((goal[0] - start[0]) * 100), _angle(start, goal), float(np.mean(drift))

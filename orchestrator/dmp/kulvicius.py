@@ -1,7 +1,7 @@
 """Kulvicius et al. (2012) dynamic movement primitives, as Solak & Jamone (2019) use them.
 
 One DMP per dimension, all sharing the phase, the gating and the kernels (eqs. 4-8), with the
-delayed goal system of DMPBBO's ``KULVICIUS_2012_JOINING`` that the paper ran (FACTS.md). In the
+delayed goal system of DMPBBO's ``KULVICIUS_2012_JOINING`` the paper ran (docs/facts.md). In the
 spring-damper form with mass 1 and duration ``tau`` (s), for each dimension
 
 .. math::
@@ -18,7 +18,7 @@ spring-damper form with mass 1 and duration ``tau`` (s), for each dimension
 
 Eq. (7) is the closed form of the paper's sigmoidal phase: its ``alpha_x/dt`` is ``r/tau`` here
 and the inflection ``tau T`` is ``c tau``. The paper's runs used a rate for which the gating
-rounded to 1 (FACTS.md); here ``r`` defaults to the rate at which x falls to 1% at s = 1, so the
+was 1 (docs/facts.md); here ``r`` defaults to the rate at which x falls to 1% at s = 1, so the
 gating really hands the motion to the point attractor. The local linear models ``a_i s + b_i``
 are fitted by locally weighted regression (DMPBBO's LWR). The forcing term is not scaled by
 ``g - y0`` (Kulvicius' choice, which keeps the demonstrated shape in absolute units).

@@ -35,3 +35,14 @@ def pose_rollout(dmp: KulviciusDmp, start: np.ndarray, goal: np.ndarray, duratio
     """Reproduce a pose DMP: times, re-orthonormalised poses (n, 9) and the start response."""
     times, frames = dmp.rollout(start, goal, duration, n_samples=n_samples)
     return times, orthonormalise_frames(frames), dmp.start_response(n_samples, duration)
+
+
+def pose_error(pose: np.ndarray, goal: np.ndarray) -> tuple[float, float]:
+    """e_p (cm) and e_R (rad) of a 9-number pose against a goal pose (the papers' Table I/II
+    errors): the positions' distance and the angle of the rotation between them."""
+    (a, b) = orthonormalise_frames(np.vstack([pose, goal]))
+    rot_a = np.column_stack([a[3:6], a[6:9], np.cross(a[3:6], a[6:9])])
+    rot_b = np.column_stack([b[3:6], b[6:9], np.cross(b[3:6], b[6:9])])
+    cos = (np.trace(rot_b.T @ rot_a) - 1.0) / 2.0
+    return (float(np.linalg.norm(a[:3] - b[:3]) * 100.0),
+            float(np.arccos(np.clip(cos, -1.0, 1.0))))

@@ -1,4 +1,4 @@
-"""Learners by job kind: one line per kind registers it (ARCHITECTURE.md, extension points);
+"""Learners by job kind: one line per kind registers it (docs/architecture.md, extension points);
 each module is imported when the orchestrator first runs a job of its kind (schemas.registry)."""
 
 from __future__ import annotations

@@ -39,12 +39,16 @@ class Ask:
 
 @dataclass(frozen=True)
 class NewPrimitive:
-    """A finished primitive for the store; `key` is unique within the job (idempotent puts)."""
+    """A finished primitive for the store; `key` is unique within the job (idempotent puts).
+
+    It is stored as `{job}.{key}`, or at `id` where the job updates a primitive an earlier job
+    stored (a novelty shape it recognised and extended): a new version in place, not a copy."""
 
     key: str
     table: str
     quality: float | None
     data: PrimitiveData
+    id: str | None = None
 
 
 @runtime_checkable
@@ -130,4 +134,19 @@ class TableLearner(Protocol):
     @classmethod
     def required_tables(cls, spec: JobSpec) -> list[tuple[str, str]]:
         """(primitive kind, table) pairs the job reads whole."""
+        ...
+
+
+@runtime_checkable
+class MemoryLearner(Protocol):
+    """A learner that starts from what earlier jobs stored, if anything (a novelty job's known
+    shapes and their push primitives).
+
+    Like `TableLearner`'s tables, the orchestrator lists each at submission and passes their
+    primitives to `create`; unlike them, an empty one is no error (a first job knows nothing).
+    """
+
+    @classmethod
+    def memory_tables(cls, spec: JobSpec) -> list[tuple[str, str]]:
+        """(primitive kind, table) pairs the job starts from, whole; empty ones too."""
         ...

@@ -22,7 +22,15 @@ import numpy as np
 from orchestrator.dmp import KulviciusDmp, dmp_of, pose_rollout
 from orchestrator.dmp.correction import Correction, corrected, correction_size, decode
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
-from orchestrator.learners.dmp import MAX_ATTEMPTS, reproduction_plan, trial_seed
+from orchestrator.learners.dmp import (
+    MAX_ATTEMPTS,
+    duration_of,
+    goals,
+    planned_start,
+    task_report,
+    task_text,
+    trial_seed,
+)
 from orchestrator.optim import CmaES, ModifiedES, restore
 from orchestrator.optim.base import Optimizer
 from schemas.dmp import (
@@ -32,15 +40,10 @@ from schemas.dmp import (
     DmpPrimitiveData,
     DmpRefineJob,
     DmpRefinement,
-    DmpReproduceJob,
 )
 from schemas.jobs import JobSpec, Progress
 from schemas.store import Primitive
 from schemas.trials import TrialResult
-
-CONDITIONS = ("grasp", "settings", "start_offset_mm", "goal_offset_mm", "goal_rotation_rpy_deg",
-              "duration_s", "goal_frame", "n_samples")
-"""The fields a dmp_refine job shares with dmp_reproduce: where and how the DMP is reproduced."""
 
 
 def rollout_cost(result: DmpExecResult, cost: DmpCostSpec) -> float:
@@ -76,9 +79,7 @@ class DmpRefineLearner:
         self.parent = parent
         self.table = table
         st = state or {}
-        self.goal: list[float] = st.get("goal") or reproduction_plan(
-            DmpReproduceJob(dmp_id=spec.dmp_id, **{f: getattr(spec, f) for f in CONDITIONS}),
-            parent)["goal"]
+        self.goal: list[float] = st.get("goal") or goals(spec, parent)[1].tolist()
         self.phase: str = st.get("phase", "plain")
         self.generation: int = st.get("generation", 0)
         self.batch: dict[str, Any] = st.get("batch") or self._batch(
@@ -104,12 +105,6 @@ class DmpRefineLearner:
     def _key(self, slot: int) -> str:
         return f"{self.phase}{self.generation}-s{slot}-a{self.batch['attempts'][slot]}"
 
-    def _start(self) -> np.ndarray:
-        """The reproduction's start: the demonstration's moved by start_offset_mm."""
-        start = np.asarray(self.parent.y0, dtype=float).copy()
-        start[:3] += np.asarray(self.spec.start_offset_mm) / 1000.0
-        return start
-
     def _corrected(self, x: list[float]) -> tuple[Correction, KulviciusDmp, np.ndarray]:
         """The correction x describes, the corrected DMP and its goal."""
         fix = decode(np.asarray(x), self.spec.correction)
@@ -120,9 +115,8 @@ class DmpRefineLearner:
         spec, batch = self.spec, self.batch
         i, rep = batch["slots"][slot]
         _, dmp, goal = self._corrected(batch["xs"][i])
-        duration = spec.duration_s or self.parent.tau_s
-        times, frames, response = pose_rollout(dmp, self._start(), goal, duration,
-                                               spec.n_samples)
+        times, frames, response = pose_rollout(dmp, planned_start(spec, self.parent), goal,
+                                               duration_of(spec, self.parent), spec.n_samples)
         placed = tuple(a + b for a, b in zip(spec.grasp.object_offset_mm, spec.start_offset_mm,
                                              strict=True))
         return DmpExecRequest(seed=trial_seed(spec.seed, rep, batch["attempts"][slot]),
@@ -157,7 +151,8 @@ class DmpRefineLearner:
             batch["outcomes"][slot] = {
                 "generation": self.generation, "x": batch["xs"][i], "repetition": rep,
                 "cost": rollout_cost(result, self.spec.cost), "e_p_cm": result.e_p_cm,
-                "e_r_rad": result.e_r_rad, "stable": result.stable, "intact": result.intact}
+                "e_r_rad": result.e_r_rad, "stable": result.stable, "intact": result.intact,
+                "start_frame": result.start_frame, "final_frame": result.final_frame}
         elif batch["attempts"][slot] >= MAX_ATTEMPTS:
             batch["outcomes"][slot] = {"generation": self.generation, "x": batch["xs"][i],
                                        "repetition": rep, "cost": None,
@@ -252,7 +247,20 @@ class DmpRefineLearner:
         known = [c for c in self.cost_curve if c is not None]
         return Progress(done=self.told, total=max(self.told, self._planned_total()),
                         unit="rollouts", best=-min(known) if known else None,
-                        message=self.failure or "")
+                        message=self.failure or (task_text(self._task()) if self.done else ""))
+
+    def _task(self) -> dict[str, Any]:
+        """The refined DMP's error to the task's (the planned) goal over its evaluation, with
+        the corrected goal it aims at; no errors before it is chosen."""
+        rows, aim = [], None
+        if self.phase == "done" and self.failure is None:
+            assert self.chosen is not None
+            rows = [r for r in self.finals[self.chosen] if r.get("cost") is not None]
+            aim = self._corrected(self.finals[self.chosen][0]["x"])[2]
+            if np.allclose(aim, self.goal, rtol=0.0, atol=1e-12):
+                aim = None
+        start = planned_start(self.spec, self.parent).tolist()
+        return task_report(rows, start, self.goal, None if aim is None else aim.tolist())
 
     def _refined(self) -> tuple[DmpPrimitiveData, dict[str, Any]]:
         """The chosen correction's DMP and its summary."""
@@ -269,7 +277,7 @@ class DmpRefineLearner:
             plain_cost=plain["cost"], refined_cost=refined["cost"])
         data = self.parent.model_copy(update={
             "offsets": dmp.offsets.tolist(), "goal": goal.tolist(),
-            "tau_s": self.spec.duration_s or self.parent.tau_s, "refinement": record})
+            "tau_s": duration_of(self.spec, self.parent), "refinement": record})
         return data, {"plain": plain, "refined": refined, "correction": {
             "x": x, "goal_offset_mm": record.goal_offset_mm,
             "goal_rotation_deg": record.goal_rotation_deg,
@@ -290,7 +298,8 @@ class DmpRefineLearner:
                                 "search_rollouts": len(self.rollouts),
                                 "evaluation_rollouts": len(self.plain)
                                 + sum(map(len, self.finals)),
-                                "plain": _summary(self.plain) if self.plain else None}
+                                "plain": _summary(self.plain) if self.plain else None,
+                                **self._task()}
         if self.phase != "done" or self.failure is not None:
             return head
         _, summary = self._refined()
@@ -299,8 +308,7 @@ class DmpRefineLearner:
         return {**head, **summary, "chosen": chosen,
                 "e_p_lower": _lower(refined["e_p_cm"], plain["e_p_cm"]),
                 "e_r_lower": _lower(refined["e_r_rad"], plain["e_r_rad"]),
-                "improved": refined["cost"] < plain["cost"],
-                "goal": self.goal, "start": self._start().tolist()}
+                "improved": refined["cost"] < plain["cost"]}
 
     def state(self) -> dict[str, Any]:
         return {"goal": self.goal, "phase": self.phase, "generation": self.generation,
@@ -320,6 +328,7 @@ class DmpRefineLearner:
         prim = primitives.get(spec.dmp_id)
         if prim is None or not isinstance(prim.data, DmpPrimitiveData):
             raise ValueError(f"dmp_id: {spec.dmp_id!r} is not a stored DMP primitive")
+        duration_of(spec, prim.data)  # a duration_scale past the longest reproduction is refused
         return cls(spec, prim.data, spec.table or prim.table)
 
     @classmethod

@@ -2,8 +2,16 @@
 
 Each table entry (an object grasped by the hand, a perceptual goal) is learned by its own
 optimiser (section 2.2's modified ES by default) on the loss ``-f(g, p(x))`` of section 2's
-metric. When an optimiser stops, its recommended command is executed once more to measure the
-entry's final perception without selection bias; the entry is then emitted as a primitive.
+metric. When an optimiser reaches the threshold, the entry (`stop_rule` "confirmed", the
+default) measures its recommended command `confirmations` more times with fresh seeds: if every
+one of those readings meets the threshold, their mean f is the entry's stored f, else the
+optimiser is told that mean (`remeasure`) and searches on, so one lucky noisy reading no longer
+ends an entry that is not good. Every reading, not their mean, and each command once: a search
+hovering at the threshold crosses it again and again, and a mean, or a retest of the same
+command, would pass a command there about half the time (BENCHMARKS.md, "Confirmed ES
+stops"). On any other stop (and under the paper's "single" rule) the recommended command is
+executed once more to measure the entry's final perception without selection bias; the entry
+is then emitted as a primitive.
 Trial seeds and optimiser noise come from per-entry generators spawned from the job seed, so
 the outcome does not depend on the order in which workers return results. With `warm_start`
 on, an entry starts from its finished neighbours or a stored table (orchestrator/learners/
@@ -12,6 +20,7 @@ es_warm.py: the sources, the schedule and the step size) instead of the optimize
 
 from __future__ import annotations
 
+from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -79,6 +88,12 @@ def _table_scene(spec: EsTableJob, obj: ObjectSpec) -> EsScene:
     return EsScene(hand=spec.hand, object=obj, timestep_s=spec.timestep_s)
 
 
+def _reading(result: EsTrialResult, f: float) -> dict[str, Any]:
+    """One measurement of an entry's recommended command, as its checkpoint keeps it."""
+    return {"f": f, "perception": list(result.perception),
+            "true_perception": list(result.true_perception), "dropped": bool(result.dropped)}
+
+
 def _opt_rng(opt_seed: list[int] | None) -> np.random.Generator:
     """The optimiser Generator an entry's stored seed names (entropy, then spawn key)."""
     assert opt_seed is not None
@@ -90,7 +105,7 @@ class _Entry:
     """One table cell: an object, a goal, the optimiser learning its command, its trials."""
 
     def __init__(self, key: str, scene: EsScene, goal: EsGoal, optimizer: Optimizer | None,
-                 rng: np.random.Generator, threshold: float,
+                 rng: np.random.Generator, threshold: float, stop_rule: str, confirmations: int,
                  opt_seed: list[int] | None = None) -> None:
         self.key = key
         self.scene = scene
@@ -99,8 +114,11 @@ class _Entry:
         """None while the entry waits for its warm start (`begin` gives it one)."""
         self.rng = rng
         self.threshold = threshold
+        self.stop_rule = stop_rule
+        self.confirmations = confirmations
         self.phase = "search" if optimizer is not None else "wait"
-        # wait -> [probe -> probed ->] search -> verify -> done
+        # wait -> [probe -> probed ->] search [-> confirm -> search ...] -> (confirm | verify)
+        # -> done
         self.opt_seed = opt_seed
         """The entropy and spawn key of the optimiser's SeedSequence, for a waiting entry to
         begin with the Generator it would have had cold (a seed entry learns as it would)."""
@@ -126,6 +144,19 @@ class _Entry:
         self.history: list[float] = []
         self.trials = 0
         self.verify_attempts = 0
+        self.readings: list[dict[str, Any] | None] = []
+        """The current confirmation's readings (f, perception, true perception, dropped), by
+        re-measurement, so their mean does not depend on the order results arrive (None:
+        not in yet, or failed and asked again)."""
+        self.confirm_asked = 0
+        self.confirm_misses = 0
+        """Failed trials of the current confirmation (re-asked up to VERIFY_ATTEMPTS)."""
+        self.confirm_failures = 0
+        """Confirmations with a reading below the threshold (the search went on after each,
+        unless the budget was spent)."""
+        self.confirm_trials = 0
+        self.rejected: dict[str, Any] | None = None
+        """The optimiser point a confirmation last rejected and its mean loss."""
         self.final: dict[str, Any] | None = None
         self.emitted = False
         self.failure: str | None = None
@@ -144,13 +175,20 @@ class _Entry:
         return np.asarray(self.origin) + np.asarray(self.basis) @ np.asarray(point, dtype=float)
 
     def ask(self, noise: NoiseSpec, record: RecordSpec) -> list[Ask]:
-        """This entry's next trials: a generation's candidates, or the final measurement; the
-        first candidate (the modified ES's re-executed parent) and the final measurement record
-        full streams for viewers, the others their start and end (`record`). They form one
-        group: the entry waits on all of them."""
+        """This entry's next trials: a generation's candidates, a confirmation's re-measurements
+        or the final measurement; the first candidate (the modified ES's re-executed parent) and
+        the first re-measurement record full streams for viewers, the others their start and
+        end (`record`). They form one group: the entry waits on all of them."""
         if self.phase in ("wait", "probed", "done") or self.slots:
             return []
-        if self.phase == "probe":
+        if self.phase == "confirm":
+            assert self.opt is not None
+            missing = [j for j, r in enumerate(self.readings) if r is None]
+            points = [self.opt.recommend()] * len(missing)
+            names = [f"{self.key}-confirm{self.confirm_asked + k + 1}"
+                     for k in range(len(missing))]
+            self.confirm_asked += len(missing)
+        elif self.phase == "probe":
             assert self.probe_x0 is not None
             points = [np.asarray(self.probe_x0, dtype=float)]
             self.probe_attempts += 1
@@ -169,14 +207,15 @@ class _Entry:
             points = [self.opt.recommend()]
             self.verify_attempts += 1
             names = [f"{self.key}-final{self.verify_attempts}"]
-        mapped = self.phase in ("search", "verify")
+        mapped = self.phase in ("search", "verify", "confirm")
         xs = [self.command(u) if mapped else u for u in points]
         if not all(np.isfinite(x).all() for x in xs):
             raise FloatingPointError("the optimiser asked for a non-finite command")
         self.points = [np.asarray(u, dtype=float).tolist() for u in points]
         self.candidates = [np.asarray(x, dtype=float).tolist() for x in xs]
         self.losses = [None] * len(xs)
-        self.slots = {name: k for k, name in enumerate(names)}
+        self.slots = ({name: j for name, j in zip(names, missing, strict=True)}
+                      if self.phase == "confirm" else {name: k for k, name in enumerate(names)})
         sampled = RecordRequest(hz=record.hz)
         ends = RecordRequest() if record.every_trial else None
         return [Ask(name, EsTrialRequest(scene=self.scene, command=x, noise=noise,
@@ -200,6 +239,9 @@ class _Entry:
         if self.phase == "verify":
             self._finish_verify(result, f)
             return
+        if self.phase == "confirm":
+            self._confirm_reading(slot, result, f)
+            return
         if self.phase == "condition":
             self.probes[slot] = (None if result is None or result.dropped
                                  else list(result.perception))
@@ -213,8 +255,26 @@ class _Entry:
             self.opt.tell(xs, [float("inf") if v is None else v for v in self.losses])
             best = self.opt.best_loss
             self.history.append(-best if np.isfinite(best) else -DROP_PENALTY)
-            if self.opt.stop():
+            stop = self.opt.stop()
+            if "target" in stop and self.stop_rule == "confirmed":
+                if not self._rejected_again():
+                    self.phase, self.confirm_misses = "confirm", 0
+                    self.readings = [None] * self.confirmations
+                    return
+                stop = self.opt.stop()  # the budget alone, now
+            if stop:
                 self.phase = "verify"
+
+    def _rejected_again(self) -> bool:
+        """A target stop on the very command a confirmation rejected is no stop: the optimiser
+        is told the rejected mean again and searches on. Each command is confirmed once, so one
+        the modified ES keeps re-executing near the threshold is not re-tested until a lucky
+        round passes it."""
+        assert self.opt is not None
+        if self.rejected is None or self.rejected["point"] != self.opt.recommend().tolist():
+            return False
+        self.opt.remeasure(self.rejected["loss"])
+        return True
 
     def _measure_basis(self, weights: np.ndarray) -> None:
         """Start the search on the basis the probes measured (none if one of them failed or
@@ -257,25 +317,71 @@ class _Entry:
         return 0 if self.opt is None else self.opt.generation
 
     def _finish_verify(self, result: EsTrialResult | None, f: float | None) -> None:
+        """End on the one final measurement (a failed one is retried with a fresh seed)."""
         assert self.opt is not None
         if result is None and self.verify_attempts < VERIFY_ATTEMPTS:
             return  # ask() measures again with a fresh seed
+        stop = self.opt.stop()
+        reason = "target, one reading" if "target" in stop else ", ".join(stop)
+        self._finish([] if result is None or f is None else [_reading(result, f)], reason)
+
+    def _confirm_reading(self, slot: int, result: EsTrialResult | None, f: float | None
+                         ) -> None:
+        """Keep re-measurement `slot`'s reading; once all are in, stop if every one meets the
+        threshold (their mean f is stored), else tell the optimiser that mean and search on (or
+        end unreached if the budget is spent). Failed trials are re-asked, VERIFY_ATTEMPTS of
+        them at most; past that the readings in decide."""
+        assert self.opt is not None
+        self.confirm_trials += 1
+        if result is None or f is None:
+            self.confirm_misses += 1
+        else:
+            self.readings[slot] = _reading(result, f)
+        if self.slots or (None in self.readings and self.confirm_misses < VERIFY_ATTEMPTS):
+            return  # ask() measures the missing readings with fresh seeds
+        readings = [r for r in self.readings if r is not None]
+        if not readings:  # as a final measurement that failed: the optimiser's value
+            self._finish([], "target, its confirmation trials failed")
+            return
+        if all(r["f"] >= self.threshold for r in readings):
+            self._finish(readings, "target confirmed")
+            return
+        self.confirm_failures += 1
+        loss = -float(np.mean([r["f"] for r in readings]))
+        self.rejected = {"point": self.opt.recommend().tolist(), "loss": loss}
+        self.opt.remeasure(loss)
+        if stop := self.opt.stop():
+            self._finish(readings, "target not confirmed; " + ", ".join(stop))
+        else:
+            self.phase, self.readings = "search", []
+
+    def _finish(self, readings: list[dict[str, Any]], reason: str) -> None:
+        """The entry's final measurement: the mean f, perception and noise-free perception of
+        its readings (one final measurement, or a confirmation's); with none (every attempt
+        failed) the optimiser's own value and no perception."""
+        assert self.opt is not None
         best = self.opt.best_loss
+        fallback = -best if np.isfinite(best) else -DROP_PENALTY
+
+        def mean(field: str) -> list[float]:
+            return np.mean([r[field] for r in readings], axis=0).tolist() if readings else []
+
         self.final = {
             "command": self.command(self.opt.recommend()).tolist(),
-            "f": f if f is not None else (-best if np.isfinite(best) else -DROP_PENALTY),
-            "perception": [] if result is None else list(result.perception),
-            "true_perception": [] if result is None else list(result.true_perception),
-            "dropped": bool(result is not None and result.dropped),
-            "stop": self.opt.stop(),
+            "f": float(np.mean([r["f"] for r in readings])) if readings else fallback,
+            "f_readings": [r["f"] for r in readings],
+            "perception": mean("perception"), "true_perception": mean("true_perception"),
+            "dropped": any(r["dropped"] for r in readings),
+            "stop": self.opt.stop(), "stop_reason": reason,
         }
-        self.phase = "done"
+        self.phase, self.readings = "done", []
 
     # reporting ---------------------------------------------------------------------------
     @property
     def reached(self) -> bool:
-        """The stored f (the final, unselected measurement) meets the threshold. The optimiser
-        stopping at "target" is not enough: its parent's f is the best of noisy samples."""
+        """The stored f (the final, unselected measurement, or the confirmed mean) meets the
+        threshold. The optimiser stopping at "target" is not enough: its parent's f is the best
+        of noisy samples."""
         return self.final is not None and self.final["f"] >= self.threshold
 
     def primitive(self, table: str) -> NewPrimitive | None:
@@ -302,6 +408,8 @@ class _Entry:
             "trials": self.trials, "reached": self.reached, "hand_config": self.hand_config,
             "warm_start": self.warm, "failure": self.failure,
             "condition_trials": 0 if self.origin is None else len(self.probes),
+            "stop_rule": self.stop_rule, "confirm_failures": self.confirm_failures,
+            "confirm_trials": self.confirm_trials,
             **({} if self.final is None else {k: v for k, v in self.final.items()}),
         }
         if with_history:
@@ -333,7 +441,10 @@ class _Entry:
                        for v in self.losses],
             "goal_vector": self.goal_vector, "hand_config": self.hand_config,
             "trials": self.trials,
-            "verify_attempts": self.verify_attempts, "final": self.final,
+            "verify_attempts": self.verify_attempts, "readings": self.readings,
+            "confirm_asked": self.confirm_asked, "confirm_misses": self.confirm_misses,
+            "confirm_failures": self.confirm_failures, "confirm_trials": self.confirm_trials,
+            "rejected": self.rejected, "final": self.final,
             "emitted": self.emitted, "failure": self.failure,
         }
         if self.points != self.candidates:
@@ -341,12 +452,13 @@ class _Entry:
         return part
 
     @classmethod
-    def from_state(cls, key: str, scene: EsScene, goal: EsGoal, threshold: float,
+    def from_state(cls, key: str, scene: EsScene, goal: EsGoal, spec: OptimizerSpec,
                    state: dict[str, Any]) -> _Entry:
-        """The entry `state()` described, or a checkpoint part with its history as its log."""
+        """The entry `state()` described, or a checkpoint part with its history as its log
+        (a part from before confirmed stops has no confirmation yet)."""
         opt = None if state["opt"] is None else restore_optimizer(state["opt"])
-        entry = cls(key, scene, goal, opt, rng_from_state(state["rng"]), threshold,
-                    state.get("opt_seed"))
+        entry = cls(key, scene, goal, opt, rng_from_state(state["rng"]), spec.threshold,
+                    spec.stop_rule, spec.confirmations, state.get("opt_seed"))
         entry.phase = state["phase"]
         entry.deps = list(state.get("deps", []))
         entry.warm = state.get("warm")
@@ -366,6 +478,12 @@ class _Entry:
         entry._logged = len(entry.history)
         entry.trials = state["trials"]
         entry.verify_attempts = state["verify_attempts"]
+        entry.readings = list(state.get("readings", []))
+        entry.confirm_asked = state.get("confirm_asked", 0)
+        entry.confirm_misses = state.get("confirm_misses", 0)
+        entry.confirm_failures = state.get("confirm_failures", 0)
+        entry.confirm_trials = state.get("confirm_trials", 0)
+        entry.rejected = state.get("rejected")
         entry.final = state["final"]
         entry.emitted = state["emitted"]
         entry.failure = state.get("failure")
@@ -388,7 +506,8 @@ class _EsLearner:
         self.weights = np.asarray(spec.weights, dtype=float)
         self.per_object = len(cells) // objects
         self.dim = command_dim(cells[0][1].hand, spec.optimizer)
-        threshold = spec.optimizer.threshold
+        optimizer = spec.optimizer
+        threshold = optimizer.threshold
         warm = state.get("warm") if state is not None else (
             None if spec.warm_start.mode == "off" else
             {"grasps": [{"attempts": 0, "trials": 0, "pending": None, "result": None,
@@ -405,14 +524,15 @@ class _EsLearner:
                     spec.optimizer, [0.0] * self.dim if pre else self._cold_x0(),
                     np.random.default_rng(opt_seq), target=-threshold)
                 entry = _Entry(key, scene, goal, opt, np.random.default_rng(trial_seq),
-                               threshold, [int(opt_seq.entropy), *opt_seq.spawn_key])
+                               threshold, optimizer.stop_rule, optimizer.confirmations,
+                               [int(opt_seq.entropy), *opt_seq.spawn_key])
                 if pre:
                     entry.condition(self._cold_x0())
                 self.entries.append(entry)
         else:
             if len(state["parts"]) != len(cells):
                 raise ValueError("checkpoint does not match the job's objects x goals")
-            self.entries = [_Entry.from_state(key, scene, goal, threshold, s)
+            self.entries = [_Entry.from_state(key, scene, goal, optimizer, s)
                             for (key, scene, goal), s in zip(cells, state["parts"],
                                                              strict=True)]
         self.grasps: list[dict[str, Any]] = [] if warm is None else warm["grasps"]
@@ -731,6 +851,10 @@ class EsTableLearner(_EsLearner):
         return {"entries": [e.summary(with_history=True) for e in self.entries],
                 "reached": sum(e.reached for e in self.entries),
                 "failed": sum(e.failure is not None for e in self.entries),
+                "stop_reasons": dict(Counter(  # entries finished before issue 25 name none
+                    e.final.get("stop_reason", ", ".join(e.final["stop"]))
+                    for e in self.entries if e.final)),
+                "confirm_failures": sum(e.confirm_failures for e in self.entries),
                 "trials": sum(e.trials for e in self.entries),
                 "grasp_trials": sum(g["trials"] for g in self.grasps)}
 

@@ -13,12 +13,16 @@ from typing import Any
 import numpy as np
 
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
+from orchestrator.novelty.faces import approach_clear, blocked_faces
+from orchestrator.novelty.memory import known_entries
 from orchestrator.novelty.rules import (
     INITIAL_FACE_NOVELTY,
     PushPrimitive,
+    bored_of_face,
     bored_of_object,
     choose_face,
     half_perimeter,
+    looks_down,
     mirror_primitive,
     mirror_twins,
     normalised_displacement,
@@ -33,6 +37,7 @@ from orchestrator.novelty.som import nearest_px, som_map, train_som
 from orchestrator.optim.base import rng_from_state, rng_state
 from schemas.jobs import JobSpec, Progress
 from schemas.novelty import (
+    MAX_KNOWN_SHAPES,
     KnownShape,
     NoveltyExploreJob,
     NoveltyPushRequest,
@@ -40,12 +45,14 @@ from schemas.novelty import (
     ObjectPose,
     Observation,
     PushPrimitiveData,
+    PushWorld,
     ShapeData,
     SomBabbleRequest,
     SomBabbleResult,
     SomCalibrateJob,
     SomData,
     SomMap,
+    UnpushedFace,
 )
 from schemas.store import Primitive
 from schemas.trials import TrialResult
@@ -240,29 +247,30 @@ class SomCalibrateLearner:
         return cls(expect_spec(spec, SomCalibrateJob, cls), state)
 
 
-def approach_reachable(obs: Observation, som: SomData, approach_mm: float, face: int,
+def approach_reachable(obs: Observation, som: SomData, world: PushWorld, face: int,
                        ratios: np.ndarray) -> np.ndarray:
-    """Whether the map reaches the approach point off face `face` at each ratio.
-
-    Faces that look down (lying on the mat) are never reachable.
+    """Whether the map reaches the approach point off face `face` at each ratio and the tip's
+    way in from there clears the rest of the outline (orchestrator/novelty/faces.py: inside
+    a concave outline's notch). Faces that look down (lying on the mat) are never reachable.
     """
     px = np.asarray(obs.vertices_px)
     mm = np.asarray(obs.vertices_mm)
     n = outward_normals(mm)[face]
-    if n[1] < -0.7:
+    if looks_down(n):
         return np.zeros(len(ratios), dtype=bool)
     scale = float(np.mean(np.hypot(*(np.roll(px, -1, 0) - px).T)) /
                   max(np.mean(np.hypot(*(np.roll(mm, -1, 0) - mm).T)), 1e-9))
     a, b = px[face], px[(face + 1) % len(px)]
-    points = a + np.outer(ratios, b - a) + np.array([n[0], -n[1]]) * approach_mm * scale
+    points = a + np.outer(ratios, b - a) + np.array([n[0], -n[1]]) * world.approach_mm * scale
     m = som.map_for(curl_for(n))
-    return nearest_px(m, points) <= m.reach_px
+    return (nearest_px(m, points) <= m.reach_px) & approach_clear(
+        mm, face, ratios, world.approach_mm, world.tip_radius_mm)
 
 
-def face_reachability(obs: Observation, som: SomData, approach_mm: float) -> list[bool]:
+def face_reachability(obs: Observation, som: SomData, world: PushWorld) -> list[bool]:
     """Which faces the finger can start a push on (section 4: others are ignored for now):
     those with the approach point off their middle within the map's reach."""
-    return [bool(approach_reachable(obs, som, approach_mm, j, np.array([0.5]))[0])
+    return [bool(approach_reachable(obs, som, world, j, np.array([0.5]))[0])
             for j in range(len(obs.vertices_px))]
 
 
@@ -283,17 +291,23 @@ class NoveltyExploreLearner:
     explored and its primitives are mirrored onto the other (rules.py). Eq. 3's C is counted
     per object or per primitive (`similar_count`, kept in the state so that a resumed run goes
     on with the rule it started with). Shapes and their primitives are emitted at the end.
+    The memory starts from the shapes stored in the job's table (`memory` "store",
+    orchestrator/novelty/memory.py): a known object is recognised on its first look and only
+    extended, and its stored shape is rewritten in place. Boredom is eq. 2 under the
+    threshold with no reachable face left untried (`_bored_of`).
     """
 
     def __init__(self, spec: NoveltyExploreJob, som: SomData,
-                 state: dict[str, Any] | None = None) -> None:
+                 state: dict[str, Any] | None = None,
+                 memory: list[dict[str, Any]] | None = None) -> None:
         self.spec = spec
         self.som = som
         if state is None:
             rng = np.random.default_rng(spec.seed)
             state = {"object": 0, "pose": None, "obs": None, "shape": None, "pending": None,
                      "pushes": 0, "object_pushes": 0, "failures": 0, "stuck": 0,
-                     "shapes": [], "log": [], "objects": [], "emitted": False, "done": False,
+                     "shapes": list(memory or []), "log": [], "objects": [], "emitted": False,
+                     "done": False,
                      "similar_count": spec.similar_count}
             self.rng = rng
             state["pose"] = self._random_pose(0)
@@ -327,8 +341,61 @@ class NoveltyExploreLearner:
     def _ratio(self, obs: Observation, face: int) -> float:
         """A random point along the face, drawn among those the finger can approach."""
         ratios = self.rng.uniform(*self.spec.ratio_range, RATIO_DRAWS)
-        ok = approach_reachable(obs, self.som, self.spec.world.approach_mm, face, ratios)
+        ok = approach_reachable(obs, self.som, self.spec.world, face, ratios)
         return float(ratios[int(np.argmax(ok))] if ok.any() else ratios[0])
+
+    def _reach(self, entry: dict[str, Any], obs: Observation) -> list[bool]:
+        """The faces of `obs` the finger can push, less the skipped mirror twins."""
+        skipped = twins_skipped(entry)
+        return [r and j not in skipped for j, r in
+                enumerate(face_reachability(obs, self.som, self.spec.world))]
+
+    def _untried(self, entry: dict[str, Any], obs: Observation) -> list[bool]:
+        """Per face of `obs`: never pushed, within reach and not boring (eq. 2 alone cannot bore
+        the object while one is left; `bored_of`)."""
+        return [r and j not in entry["pushed"]
+                and not bored_of_face(entry["face_novelty"][j], self.spec.face_boredom)
+                for j, r in enumerate(self._reach(entry, obs))]
+
+    def _bored_of(self, entry: dict[str, Any], obs: Observation) -> bool:
+        """Figure 4's "bored of current object?": eq. 2 under `object_boredom` with no face
+        left untried that the finger reaches from here.
+
+        Eq. 2 alone lets the object bore while a reachable face was never tried (the mean of
+        0.3, 0 and an untried 0.5 is under 0.3). The paper's own run left only faces it could
+        not or need not push at 0.5 (Table 1: the bottom, on the mat, and the right face, the
+        explored left one's twin), so an untried face the finger can reach is pushed first.
+        Faces still unpushed at the end are reported with the rule that excused them
+        (`UnpushedFace`).
+        """
+        return (bored_of_object(explorable_novelty(entry), self.spec.object_boredom)
+                and not any(self._untried(entry, obs)))
+
+    def _unpushed(self, entry: dict[str, Any]) -> list[dict[str, Any]]:
+        """The entry's faces never pushed, each with its reason (schemas.novelty
+        `UnpushedReason`), judged from the last view of the object (none: "ended")."""
+        obs = None if self.s["obs"] is None else Observation(**self.s["obs"])
+        reach = None if obs is None else self._reach(entry, obs)
+        normals = None if obs is None else outward_normals(np.asarray(obs.vertices_mm))
+        skipped, blocked = twins_skipped(entry), set(entry.get("blocked", []))
+        out = []
+        for j, f in enumerate(entry["face_novelty"]):
+            if j in entry["pushed"]:
+                continue
+            if j in skipped:
+                why = "mirror_twin"
+            elif j in blocked:
+                why = "blocked"
+            elif normals is not None and looks_down(normals[j]):
+                why = "on_the_mat"
+            elif bored_of_face(f, self.spec.face_boredom):
+                why = "boring"
+            elif reach is not None and not reach[j]:
+                why = "out_of_reach"
+            else:
+                why = "ended"
+            out.append({"face": j, "reason": why})
+        return out
 
     def _replace(self) -> None:
         """Put the object back at a random pose; it must be looked at again."""
@@ -337,12 +404,16 @@ class NoveltyExploreLearner:
         self.s["stuck"] += 1
 
     def _finish_object(self, reason: str) -> None:
+        """End the current object, noting which faces it left unpushed and by which rule."""
         s = self.s
+        entry = None if s["shape"] is None else self._entry()
         s["objects"].append({"object": s["object"], "name": self.spec.objects[s["object"]].name,
-                             "shape": None if s["shape"] is None else self._entry()["key"],
+                             "shape": None if entry is None else entry["key"],
+                             "known": entry is not None and entry["stored_id"] is not None,
                              "pushes": s["object_pushes"], "reason": reason})
-        if s["shape"] is not None:
-            self._entry()["bored"] = reason == "bored"
+        if entry is not None:
+            entry["bored"] = reason == "bored"
+            entry["unpushed"] = self._unpushed(entry)
         s["object"] += 1
         s["object_pushes"] = s["stuck"] = 0
         s["shape"] = s["obs"] = None
@@ -353,17 +424,23 @@ class NoveltyExploreLearner:
 
     # -- protocol --------------------------------------------------------------------------
     def ask(self) -> list[Ask]:
-        """One trial: look at a freshly placed object, or push the most novel reachable face."""
+        """One trial: look at a freshly placed object, or push the most novel reachable face (an
+        untried one while eq. 2 is under the threshold); or end the object, bored."""
         s = self.s
         if s["done"] or s["pending"] is not None:
             return []
         while s["obs"] is not None:
             obs = Observation(**s["obs"])
-            skipped = twins_skipped(self._entry())
-            reach = [r and j not in skipped for j, r in
-                     enumerate(face_reachability(obs, self.som, self.spec.world.approach_mm))]
-            face = choose_face(self._entry()["face_novelty"], reach, self.spec.face_boredom,
-                               self.rng)
+            entry = self._entry()
+            if self._bored_of(entry, obs):
+                self._finish_object("bored")
+                if s["done"]:
+                    self._keep_rng()
+                    return []
+                continue
+            eq2_bored = bored_of_object(explorable_novelty(entry), self.spec.object_boredom)
+            reach = self._untried(entry, obs) if eq2_bored else self._reach(entry, obs)
+            face = choose_face(entry["face_novelty"], reach, self.spec.face_boredom, self.rng)
             if face is not None:
                 normal = outward_normals(np.asarray(obs.vertices_mm))[face]
                 ratio = self._ratio(obs, face)
@@ -424,18 +501,29 @@ class NoveltyExploreLearner:
                 "face_novelty": [INITIAL_FACE_NOVELTY] * len(obs.vertices_px),
                 "twins": (mirror_twins(np.asarray(obs.vertices_mm)) if self.spec.symmetry
                           else list(range(len(obs.vertices_px)))),
-                "pushed": [], "primitives": [], "trials": 0, "bored": False})
+                "blocked": blocked_faces(np.asarray(obs.vertices_mm), self.spec.world.approach_mm,
+                                         self.spec.world.tip_radius_mm, self.spec.ratio_range),
+                "pushed": [], "primitives": [], "trials": 0, "bored": False,
+                "stored_id": None, "met": True, "unpushed": None})
             index = len(s["shapes"]) - 1
         else:
             index = next(i for i, e in enumerate(s["shapes"]) if e["key"] == key)
             if s["shape"] is not None and index != s["shape"]:
                 self._replace()
                 return
+            entry = s["shapes"][index]
+            if not entry["met"]:  # a stored shape, recognised: its faces' rules from this view
+                entry.update(met=True, twins=(
+                    mirror_twins(np.asarray(obs.vertices_mm)) if self.spec.symmetry
+                    else list(range(len(obs.vertices_px)))), blocked=blocked_faces(
+                    np.asarray(obs.vertices_mm), self.spec.world.approach_mm,
+                    self.spec.world.tip_radius_mm, self.spec.ratio_range))
         s["shape"] = index
         s["obs"] = obs.model_dump()
 
     def _evaluate(self, face: int, ratio: float, result: NoveltyPushResult) -> None:
-        """Figure 3 on one push, then boredom, then the next start (or a re-placement)."""
+        """Figure 3 on one push, then the next start (or a re-placement); boredom is judged
+        on the next view (`ask`), where the faces still untried can be seen."""
         s, spec = self.s, self.spec
         entry = self._entry()
         before, after = result.before, result.after
@@ -473,22 +561,15 @@ class NoveltyExploreLearner:
         s["object_pushes"] += 1
         s["pose"] = result.true_end.model_dump()
         s["stuck"] = 0
-        if bored_of_object(explorable_novelty(entry), spec.object_boredom):
-            self._finish_object("bored")
-            return
-        if s["object_pushes"] >= spec.max_trials:
-            self._finish_object("max_trials")
-            return
         usable = (after.found and not after.touches_border and result.outcome != "lost"
                   and len(after.vertices_px) == len(entry["face_novelty"]))
-        if usable and any(face_reachability(after, self.som, spec.world.approach_mm)):
-            s["obs"] = after.model_dump()
-        elif usable:
-            self._replace()
-        else:
-            s["obs"] = None
-            if not after.found or after.touches_border or result.outcome == "lost":
-                self._replace()
+        s["obs"] = after.model_dump() if usable else None
+        if s["object_pushes"] >= spec.max_trials:
+            self._finish_object("bored" if usable and self._bored_of(entry, after)
+                                else "max_trials")
+        elif (not any(face_reachability(after, self.som, spec.world)) if usable
+              else not after.found or after.touches_border or result.outcome == "lost"):
+            self._replace()  # out of the finger's reach, or of the camera's view
 
     def _keep_rng(self) -> None:
         self.s["rng"] = rng_state(self.rng)
@@ -507,38 +588,48 @@ class NoveltyExploreLearner:
         return Progress(done=s["pushes"], total=self.spec.max_trials * len(self.spec.objects),
                         unit="pushes", best=nov,
                         message=f"object {min(s['object'] + 1, len(self.spec.objects))}"
-                                f"/{len(self.spec.objects)}, {len(s['shapes'])} shapes, "
+                                f"/{len(self.spec.objects)}, {len(met_shapes(s))} shapes, "
                                 f"pushes: {counts['pushes_moved']} moved it, "
                                 f"{counts['pushes_still']} moved nothing")
 
     def take_primitives(self) -> list[NewPrimitive]:
-        """Every shape and its push primitives, once, when the run is over."""
+        """Every shape the run met and its push primitives, once, when the run is over; a
+        shape it started from the store is rewritten at its stored id, its primitives at the
+        same tails (shapes/stored.py), so the store keeps one version of each shape."""
         s = self.s
         if not s["done"] or s["emitted"]:
             return []
         s["emitted"] = True
         out = []
-        for e in s["shapes"]:
-            prims = with_mirrors(e)
-            keys = [f"{e['key']}.{'m' if p['mirrored'] else 'p'}{i}"
-                    for i, p in enumerate(prims)]
+        for e in met_shapes(s):
+            stored = e["stored_id"]
+            tails = primitive_tails(e)
+            keys = [e["key"] + tail for tail in tails]
             out.append(NewPrimitive(key=e["key"], table=self.spec.table,
-                                    quality=explored_novelty(e), data=shape_data(e, keys)))
-            for k, p in zip(keys, prims, strict=True):
+                                    quality=explored_novelty(e), data=shape_data(e, keys),
+                                    id=stored))
+            for k, tail, p in zip(keys, tails, with_mirrors(e), strict=True):
                 out.append(NewPrimitive(key=k, table=self.spec.table, quality=None,
-                                        data=push_primitive_data(e["key"], p)))
+                                        data=push_primitive_data(e["key"], p),
+                                        id=None if stored is None else stored + tail))
         return out
 
     def result(self) -> dict[str, Any]:
         """Pushes (all, those that moved the object, those that moved nothing) in all and per
-        object until bored, the eq. 3 count used; per shape: face novelty, primitives."""
+        object until bored, the eq. 3 count used; per shape met: whether it came from the
+        store, face novelty, primitives, the faces blocked to the tip (a concave outline's
+        notch; left out of eq. 2) and those never pushed with the rule that allowed it."""
         s = self.s
         log = s["log"]
         return {**push_counts(log), "similar_count": s["similar_count"],
                 "objects": [{**o, **push_counts(log, o["object"])} for o in s["objects"]],
                 "shapes": [{"key": e["key"], "name": e["name"], "trials": e["trials"],
                             "face_novelty": e["face_novelty"],
-                            "primitives": len(e["primitives"])} for e in s["shapes"]]}
+                            "blocked_faces": e.get("blocked", []),
+                            "known": e["stored_id"] is not None,
+                            "pushed_faces": sorted(e["pushed"]),
+                            "unpushed_faces": e["unpushed"],
+                            "primitives": len(e["primitives"])} for e in met_shapes(s)]}
 
     def state(self) -> dict[str, Any]:
         """The learner's state with the SOM it was given, so a resume needs no store read."""
@@ -564,9 +655,28 @@ class NoveltyExploreLearner:
         return som
 
     @classmethod
+    def memory_tables(cls, spec: JobSpec) -> list[tuple[str, str]]:
+        """With `memory` "store", the shapes and push primitives of the job's table
+        (`MemoryLearner`: an empty table is a first job's empty memory)."""
+        spec = expect_spec(spec, NoveltyExploreJob, cls)
+        if spec.memory == "fresh":
+            return []
+        return [("shape", spec.table), ("push_primitive", spec.table)]
+
+    @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> NoveltyExploreLearner:
-        """A fresh learner for a `novelty_explore` job, moving the finger with its SOM."""
-        return cls(spec, cls._som(spec, primitives))
+        """A fresh learner for a `novelty_explore` job, moving the finger with its SOM and
+        starting from the stored shapes among `primitives` unless its `memory` is "fresh"."""
+        som = cls._som(spec, primitives)
+        spec = expect_spec(spec, NoveltyExploreJob, cls)
+        memory = [] if spec.memory == "fresh" else known_entries(spec.table, primitives)
+        room = MAX_KNOWN_SHAPES - len(spec.objects)
+        if len(memory) > room:
+            raise ValueError(
+                f"memory: table {spec.table!r} holds {len(memory)} shapes and a push carries "
+                f"at most {MAX_KNOWN_SHAPES} known shapes with this job's {len(spec.objects)} "
+                f"objects: give memory \"fresh\" or another table")
+        return cls(spec, som, memory=memory)
 
     @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> NoveltyExploreLearner:
@@ -591,8 +701,9 @@ def twins_skipped(entry: dict[str, Any]) -> set[int]:
 
 
 def explorable_novelty(entry: dict[str, Any]) -> list[float]:
-    """The novelty of the faces the learner explores: all but the skipped mirror twins."""
-    skipped = twins_skipped(entry)
+    """The novelty of the faces the learner explores: all but the skipped mirror twins and the
+    faces a concave outline's notch hides from the tip at every point (`blocked`)."""
+    skipped = twins_skipped(entry) | set(entry.get("blocked", []))
     return [f for j, f in enumerate(entry["face_novelty"]) if j not in skipped]
 
 
@@ -600,6 +711,21 @@ def explored_novelty(entry: dict[str, Any]) -> float:
     """Eq. 2 over the explored faces: with symmetry, a twin left at 0.5 does not keep the
     object interesting (an octagon explores 5 of its 8 faces)."""
     return object_novelty(explorable_novelty(entry))
+
+
+def met_shapes(s: dict[str, Any]) -> list[dict[str, Any]]:
+    """The shapes of the memory this run has seen (those it only knew from the store are not
+    rewritten)."""
+    return [e for e in s["shapes"] if e["met"]]
+
+
+def primitive_tails(entry: dict[str, Any]) -> list[str]:
+    """The key tails of `with_mirrors(entry)`, in its order: `.p{i}` for the i-th learned
+    primitive, `.m{i}` for its mirror image, so a tail stays the same as the shape grows."""
+    skipped = twins_skipped(entry)
+    learned = entry["primitives"]
+    return ([f".p{i}" for i in range(len(learned))]
+            + [f".m{i}" for i, p in enumerate(learned) if entry["twins"][p["face"]] in skipped])
 
 
 def with_mirrors(entry: dict[str, Any]) -> list[dict[str, Any]]:
@@ -617,7 +743,10 @@ def shape_data(entry: dict[str, Any], primitive_keys: list[str]) -> ShapeData:
                      vertices_px=[tuple(v) for v in entry["vertices_px"]], hu=entry["hu"],
                      face_novelty=entry["face_novelty"],
                      object_novelty=explored_novelty(entry),
-                     primitive_keys=primitive_keys, trials=entry["trials"], bored=entry["bored"])
+                     primitive_keys=primitive_keys, trials=entry["trials"], bored=entry["bored"],
+                     pushed_faces=sorted(entry["pushed"]),
+                     unpushed_faces=None if entry["unpushed"] is None else
+                     [UnpushedFace(**u) for u in entry["unpushed"]])
 
 
 def push_primitive_data(shape_key: str, p: dict[str, Any]) -> PushPrimitiveData:

@@ -77,7 +77,8 @@ def object_novelty(face_novelty: list[float]) -> float:
 
 
 def bored_of_object(face_novelty: list[float], threshold: float) -> bool:
-    """Boredom with the object: eq. 2 below the threshold."""
+    """Eq. 2 below the threshold (the learner also waits until no face it can reach is left
+    untried: `NoveltyExploreLearner._bored_of`)."""
     return object_novelty(face_novelty) < threshold
 
 
@@ -211,6 +212,11 @@ def outward_normals(vertices: np.ndarray) -> np.ndarray:
     d = np.roll(p, -1, axis=0) - p
     n = np.stack([d[:, 1], -d[:, 0]], axis=1)
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def looks_down(normal: np.ndarray) -> bool:
+    """Whether a face with this outward normal lies on the mat (the finger cannot push it)."""
+    return bool(normal[1] < -0.7)
 
 
 def half_perimeter(vertices: np.ndarray) -> float:

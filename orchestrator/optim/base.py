@@ -32,6 +32,12 @@ class Optimizer(Protocol):
         """The command to report now: the parent, or CMA's mean under noise."""
         ...
 
+    def remeasure(self, loss: float) -> None:
+        """The recommendation's loss as measured again after a "target" stop that could not be
+        confirmed: it replaces the value a parent holds, the target stop is cleared and the
+        search goes on (or stops at once on its budget)."""
+        ...
+
     @property
     def generation(self) -> int:
         """Generations told so far."""

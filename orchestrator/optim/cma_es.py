@@ -20,7 +20,7 @@ POPSIZE = 3
 """Three trials per generation, the paper's budget (parent, mutant, extrapolant)."""
 
 
-_STOP_NAMES = {"ftarget": "target", "maxiter": "max_generations"}
+_STOP_NAMES = {"maxiter": "max_generations"}
 
 
 class _GeneratorRandn:
@@ -34,8 +34,10 @@ class _GeneratorRandn:
 
 
 class CmaES:
-    """``cma.CMAEvolutionStrategy`` with popsize 3; stops at ``target`` (pycma's ``ftarget``,
-    on the best sample seen) or after ``max_generations`` (``maxiter``), or on pycma's own tests.
+    """``cma.CMAEvolutionStrategy`` with popsize 3; stops at ``target`` (a sample of the latest
+    generation reached it: the first such generation is where pycma's ``ftarget`` on the best
+    sample seen would stop) or after ``max_generations`` (``maxiter``), or on pycma's own tests.
+    The target is checked here, not by pycma, so `remeasure` can clear it and the run go on.
     """
 
     method = "cma"
@@ -49,9 +51,11 @@ class CmaES:
         gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         opts = {"popsize": popsize, "maxiter": max_generations, "verbose": -9,
                 "maxstd": STEP_BOUNDS[1], "minstd": STEP_BOUNDS[0],
-                "seed": np.nan, "randn": _GeneratorRandn(gen),
-                "ftarget": -np.inf if target is None else target}
+                "seed": np.nan, "randn": _GeneratorRandn(gen)}
         self._es = cma.CMAEvolutionStrategy(np.asarray(x0, dtype=float), sigma0, opts)
+        self.target = target
+        self._target: dict[str, float] = {}
+        """{"target": loss} once a generation's sample reached `target`; cleared by remeasure."""
 
     @property
     def generation(self) -> int:
@@ -69,22 +73,31 @@ class CmaES:
         return [np.asarray(x, dtype=float) for x in self._es.ask()]
 
     def tell(self, xs: list[np.ndarray], losses: list[float]) -> None:
-        """Update mean, step size and covariance from the ranked samples."""
-        self._es.tell(list(xs), [as_loss(v) for v in losses])
+        """Update mean, step size and covariance from the ranked samples; stop at `target`
+        if one of them reached it."""
+        values = [as_loss(v) for v in losses]
+        self._es.tell(list(xs), values)
+        if self.target is not None and min(values) <= self.target:
+            self._target = {"target": min(values)}
 
     def stop(self) -> dict[str, float]:
-        """pycma's termination conditions, ``ftarget`` and ``maxiter`` renamed ``target`` and
+        """``{"target": loss}`` and pycma's termination conditions, ``maxiter`` renamed
         ``max_generations`` as in the other optimisers; empty to go on."""
-        return {_STOP_NAMES.get(k, k): float(v) if np.isscalar(v) else 1.0
-                for k, v in self._es.stop().items()}
+        return {**self._target, **{_STOP_NAMES.get(k, k): float(v) if np.isscalar(v) else 1.0
+                                   for k, v in self._es.stop().items()}}
 
     def recommend(self) -> np.ndarray:
         """``xfavorite``: the mean, the estimate to trust under noise."""
         return np.asarray(self._es.result.xfavorite, dtype=float).copy()
 
+    def remeasure(self, loss: float) -> None:
+        """Clear an unconfirmed target stop: CMA holds no parent value (the mean it recommends
+        is never evaluated, its ranking is per generation), so only the stop changes."""
+        self._target = {}
+
     def state(self) -> dict[str, Any]:
         """The pickled pycma object (its Generator included), base64 in JSON."""
-        return {"method": self.method,
+        return {"method": self.method, "target": self.target, "target_stop": self._target,
                 "pickle": base64.b64encode(pickle.dumps(self._es)).decode("ascii")}
 
     @classmethod
@@ -92,4 +105,12 @@ class CmaES:
         """The optimiser `state()` described (the checkpoint is our own, trusted pickle)."""
         obj = cls.__new__(cls)
         obj._es = pickle.loads(base64.b64decode(state["pickle"]))
+        if "target" not in state:  # a checkpoint from when pycma checked the target itself
+            old, best = float(obj._es.opts["ftarget"]), obj._es.best.f
+            state = {"target": old, "target_stop": {"target": float(best)}
+                     if best is not None and best <= old else {}}
+            obj._es.opts["ftarget"] = -np.inf
+        obj.target = None if state["target"] is None or np.isinf(state["target"]) else float(
+            state["target"])
+        obj._target = dict(state["target_stop"])
         return obj

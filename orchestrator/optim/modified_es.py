@@ -125,6 +125,13 @@ class ModifiedES:
         """The parent x (the paper's answer)."""
         return self.x.copy()
 
+    def remeasure(self, loss: float) -> None:
+        """The parent's loss measured again (an unconfirmed target): it stands until the next
+        generation re-executes the parent; the target stop is cleared, the budget still holds."""
+        self.parent_loss = as_loss(loss)
+        self._stop = ({"max_generations": float(self._generation)}
+                      if self._generation >= self.max_generations else {})
+
     def _record(self, history: list[bool], success: bool) -> None:
         history.append(bool(success))
         del history[:-self.window]

@@ -87,6 +87,13 @@ class OnePlusOneES:
         """The parent x."""
         return self.x.copy()
 
+    def remeasure(self, loss: float) -> None:
+        """The parent's loss measured again (an unconfirmed target) replaces the lucky value it
+        was kept on, so a mutant now has to beat the re-measurement; the budget still holds."""
+        self.parent_loss = as_loss(loss)
+        self._stop = ({"max_generations": float(self._generation)}
+                      if self._generation >= self.max_generations else {})
+
     def state(self) -> dict[str, Any]:
         """Parent, step size, success window, counters and RNG, as JSON."""
         return {

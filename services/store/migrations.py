@@ -29,7 +29,13 @@ def _v1_to_v2(body: Body) -> Body:
     return {**body, "data": data}
 
 
-STEPS: dict[int, Callable[[Body], Body]] = {1: _v1_to_v2}
+def _v2_to_v3(body: Body) -> Body:
+    """A shape gained `pushed_faces` and `unpushed_faces`; one stored before never recorded
+    them, so both stay absent (None: not known) rather than guessed."""
+    return body
+
+
+STEPS: dict[int, Callable[[Body], Body]] = {1: _v1_to_v2, 2: _v2_to_v3}
 """STEPS[v] turns version v into version v + 1."""
 
 

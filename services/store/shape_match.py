@@ -19,9 +19,13 @@ from schemas.novelty import (
     ShapeMatchAnswer,
     ShapeMatchQuery,
 )
+from schemas.store import Primitive
+from schemas.versions import NewerDataError
 from services.store.errors import LookupFailed
 from services.store.reader import PrimitiveReader
+from services.store.rows import DamagedRow
 from shapes.identity import match_hu, match_shape
+from shapes.stored import push_primitive_ids
 
 
 def lookup_shape_match(query: ShapeMatchQuery, reader: PrimitiveReader) -> ShapeMatchAnswer:
@@ -51,7 +55,8 @@ def lookup_shape_match(query: ShapeMatchQuery, reader: PrimitiveReader) -> Shape
 
 def lookup_push_primitives(query: PushPrimitivesQuery,
                            reader: PrimitiveReader) -> PushPrimitivesAnswer:
-    """The push primitives the job that learned a shape stored for it."""
+    """The push primitives the shape lists (shapes/stored.py), in the order they were learned;
+    one not yet stored (on its way from the job's outbox) is left out."""
     shape = reader.get(query.shape_id)
     if shape is None:
         raise LookupFailed(f"no primitive {query.shape_id!r} in the store", field="shape_id",
@@ -59,8 +64,16 @@ def lookup_push_primitives(query: PushPrimitivesQuery,
     if not isinstance(shape.data, ShapeData):
         raise LookupFailed(f"primitive {query.shape_id!r} is a {shape.kind!r}, not a 'shape'",
                            field="shape_id")
-    found = [p for p in reader.list(kind="push_primitive", job_id=shape.provenance.job_id)
-             if isinstance(p.data, PushPrimitiveData) and p.data.shape_key == shape.data.key]
-    found.sort(key=lambda p: p.id)
+    found = [p for i in push_primitive_ids(shape.id, shape.data)
+             if (p := _readable(reader, i)) is not None and isinstance(p.data, PushPrimitiveData)]
     return PushPrimitivesAnswer(shape_id=shape.id, primitive_ids=[p.id for p in found],
                                 primitives=[p.data for p in found])
+
+
+def _readable(reader: PrimitiveReader, primitive_id: str) -> Primitive | None:
+    """The primitive, or None when it is missing or cannot be read (a newer or damaged row
+    costs the answer only itself, as in a listing)."""
+    try:
+        return reader.get(primitive_id)
+    except (NewerDataError, DamagedRow):
+        return None

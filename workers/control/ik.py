@@ -1,7 +1,7 @@
 """Damped-least-squares inverse kinematics for fingertip position targets (MuJoCo Jacobians).
 
 All fingers are solved at once, batched over fingers; a path is solved on a few waypoints, each
-warm-started from the previous one, and interpolated (FACTS.md: per-waypoint IK dominated cost).
+warm-started from the previous one, and interpolated (docs/facts.md: per-waypoint IK dominated).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ class JointPid:
     """PID on joint angles with the derivative on the measured velocity and a clamped integral.
 
     The clamp matters: an unclamped integral winds up against the springs' torques and fights
-    the grasp (FACTS.md).
+    the grasp (docs/facts.md).
     """
 
     def __init__(self, kp: np.ndarray, ki: np.ndarray, kd: np.ndarray,

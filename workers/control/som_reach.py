@@ -1,6 +1,6 @@
 """Moving the fingertip to an image point through a Kohonen map (section 2.1).
 
-The best-matching node alone is only as good as the node spacing (FACTS.md: 10 px on a 20x20
+The best-matching node alone is only as good as the node spacing (docs/facts.md: 10 px on a 20x20
 map); here the joint angles come from a local linear map fitted over the best node's 3x3
 lattice patch, weighted by pixel distance, so the answer interpolates between nodes; it is
 kept within the patch's joint range, so a folded patch cannot extrapolate wildly.

@@ -50,7 +50,7 @@ def balanced_force_targets(tips: np.ndarray, p_o: np.ndarray, reference_stiffnes
     Each is the squeezing part of the finger's eq. (2) force at activation with one common
     stiffness: K (1 - l_k) |dp_i . a|, with a the opposition axis (thumb to the other tips'
     mean). As p_o is the tips' mean, these parts cancel along a, so the thumb's target is the
-    sum of the fingers' and all can be met at once (one common target cannot; FACTS.md).
+    sum of the fingers' and all can be met at once (one common target cannot; docs/facts.md).
     """
     axis = tips[:-1].mean(axis=0) - tips[-1]
     axis /= np.linalg.norm(axis)

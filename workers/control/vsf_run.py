@@ -93,7 +93,9 @@ class RunRecord:
 
     times: np.ndarray
     frames: np.ndarray
-    """(T, 9): position and the first two rotation axes of the virtual frame, at record_hz."""
+    """(T, 9): position and the first two rotation axes of the virtual frame, at record_hz
+    over the reference motion, the last sample at its end (the hold after it is not recorded:
+    a demonstration lasts as long as the operator's motion)."""
     trace_times: np.ndarray
     forces: np.ndarray
     """(T', 4): measured (noisy) fingertip force magnitudes (N), at trace_hz."""
@@ -142,6 +144,14 @@ def rotation_error(r_a: np.ndarray, r_b: np.ndarray) -> float:
     """The angle (rad) of the rotation between two rotation matrices."""
     c = (np.trace(r_a.T @ r_b) - 1.0) / 2.0
     return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def record_steps(n_steps: int, samples: float) -> set[int]:
+    """The physics steps (0 to `n_steps`) at which a run records the virtual frame: about
+    `samples` intervals spread evenly over the motion, the first at its start and the last at
+    its end, so that the recording spans the motion exactly."""
+    n = min(n_steps, max(1, round(samples)))
+    return {round(k * n_steps / n) for k in range(n + 1)} if n_steps else {0}
 
 
 def steps_needed(duration_s: float, settings: RunSettings, timestep_s: float) -> int:
@@ -299,7 +309,8 @@ class VsfRun:
         lo = np.minimum(pos.astype(int), n_way - 2)
         frac = (pos - lo)[:, None]
         q_steps = q_way[lo] * (1 - frac) + q_way[lo + 1] * frac
-        rec_every = max(1, round(1.0 / (s.record_hz * dt)))
+        n_motion = round(duration / dt)
+        recorded = record_steps(n_motion, s.record_hz * duration)
         trace_every = max(1, round(1.0 / (s.trace_hz * dt)))
         times, frames, t_times, t_forces, t_stiff = [], [], [], [], []
         out_of_contact = np.zeros(4)
@@ -309,7 +320,7 @@ class VsfRun:
         for i in range(total + 1):
             q_ref = q_steps[i]
             true_f, mags = control(final_rest)
-            if i % rec_every == 0:
+            if i in recorded:
                 p, r = virtual_frame(d.site_xpos[h.tip_sites])
                 times.append(i * dt)
                 frames.append(encode_frame(p, r))

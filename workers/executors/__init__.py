@@ -1,4 +1,4 @@
-"""Executors by trial kind: one line per kind registers it (ARCHITECTURE.md, extension points);
+"""Executors by trial kind: one line per kind registers it (docs/architecture.md, extension points);
 each module is imported when a worker first runs its kind (schemas.registry)."""
 
 from __future__ import annotations

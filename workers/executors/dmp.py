@@ -114,7 +114,9 @@ class DmpDemoExecutor:
         if len(rec.times) < 2:
             raise TrialFailed("the object was dropped before the demonstration could start")
         return DmpDemoResult(times_s=rec.times.round(5).tolist(),
-                             frames=rec.frames.round(7).tolist(), stable=rec.stable,
+                             frames=rec.frames.round(7).tolist(),
+                             task_goal=relative_motion(rec.start_frame, motion)[-1].round(7)
+                             .tolist(), stable=rec.stable,
                              intact=rec.intact, lost_contact_s=rec.lost_contact_s.round(3)
                              .tolist(), trace=_trace(rec), sim_steps=rec.steps,
                              wall_s=time.perf_counter() - start)

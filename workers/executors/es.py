@@ -1,7 +1,7 @@
 """The `es_trial` executor: one virtual-finger command from the cached grasp (section 2.2).
 
 A trial restores the post-grasp state (chaining commands without restoring lets the object
-creep, FACTS.md), maps command x through the virtual-finger table to 16 joint deltas, ramps
+creep, docs/facts.md), maps command x through the virtual-finger table to 16 joint deltas, ramps
 the servo targets over 0.2 s, settles until the object is still (at most 1 s), and perceives
 with the request's seeded noise. A drop is a valid, very bad result, not an error.
 """

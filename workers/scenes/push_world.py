@@ -2,10 +2,10 @@
 
 A black mat along the bottom of the vertical x-z plane; a 3-DOF finger of parallel hinges
 hanging from above that just touches the mat when fully extended; LEDs (emissive markers) at
-the distal joint and the fingertip; one prism whose cross-section is the shape's polygon, on
-slide-x / slide-z / hinge joints so it slides, lifts and tips within the plane; and a fixed
-camera ~20 cm away and ~7 cm above the mat looking along +y. Lengths in the specs are mm;
-MuJoCo works in metres.
+the distal joint and the fingertip; one prism whose cross-section is the shape's polygon (a
+concave one built of convex parts, one mesh geom each), on slide-x / slide-z / hinge joints so
+it slides, lifts and tips within the plane; and a fixed camera ~20 cm away and ~7 cm above the
+mat looking along +y. Lengths in the specs are mm; MuJoCo works in metres.
 
 `build_spec` composes the parts: solver settings (`workers.scenes.solver`, MuJoCo's contact
 defaults), render settings and the camera (`workers.scenes.camera`), the mat (`add_mat`), the
@@ -21,7 +21,9 @@ import mujoco
 import numpy as np
 
 from schemas.novelty import ObjectPose, PushWorld, ShapeSpec
+from schemas.polygons import signed_area
 from workers.scenes.camera import add_camera, set_render
+from workers.scenes.convex_parts import convex_parts
 from workers.scenes.solver import SolverSettings
 
 CAMERA = "webcam"
@@ -142,20 +144,33 @@ def add_finger(spec: mujoco.MjSpec, world: PushWorld) -> None:
 
 
 def add_prism(spec: mujoco.MjSpec, world: PushWorld, shape: ShapeSpec) -> None:
-    """The object: a convex prism mesh on slide-x, slide-z and hinge (-y) joints."""
+    """The object on slide-x, slide-z and hinge (-y) joints: one convex prism mesh geom per
+    convex part of the polygon (`object` the first, `object_1`... the others), each with its
+    share of the mass by area, so the body has the whole prism's mass and inertia."""
     mm = 1e-3
-    poly = centred_polygon(shape) * mm
+    poly = centred_polygon(shape)
     half = shape.depth_mm / 2 * mm
-    verts = [(x, y, z) for y in (-half, half) for x, z in poly]
-    mesh = spec.add_mesh(name="prism")
-    mesh.uservert = np.asarray(verts).ravel().tolist()
+    points = [(float(x), float(z)) for x, z in poly]
+    parts = convex_parts(points)
+    areas = [signed_area([points[i] for i in part]) for part in parts]
     body = spec.worldbody.add_body(name=OBJECT_BODY, pos=[0, 0, 0])
     body.add_joint(name="obj_x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
     body.add_joint(name="obj_z", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1])
     body.add_joint(name="obj_theta", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, -1, 0])
-    body.add_geom(name=OBJECT_GEOM, type=mujoco.mjtGeom.mjGEOM_MESH, meshname="prism",
-                  mass=shape_mass_g(shape) / 1000.0, rgba=COLORS[shape.color],
-                  friction=[world.friction_object, 0.005, 0.0001], **_OBJ)
+    mass_kg = shape_mass_g(shape) / 1000.0
+    for k, (part, area) in enumerate(zip(parts, areas, strict=True)):
+        name = object_geom_name(k)
+        mesh = spec.add_mesh(name=f"prism_{k}")
+        mesh.uservert = [v for y in (-half, half) for i in part
+                         for v in (points[i][0] * mm, y, points[i][1] * mm)]
+        body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
+                      mass=mass_kg * area / sum(areas), rgba=COLORS[shape.color],
+                      friction=[world.friction_object, 0.005, 0.0001], **_OBJ)
+
+
+def object_geom_name(part: int) -> str:
+    """The name of the object's geom for convex part `part`."""
+    return OBJECT_GEOM if part == 0 else f"{OBJECT_GEOM}_{part}"
 
 
 @dataclass(frozen=True)
@@ -227,7 +242,8 @@ class PushWorldSim:
         if self.has_object:
             self.obj_qadr = m.joint("obj_x").qposadr[0]
             self.obj_dadr = m.joint("obj_x").dofadr[0]
-            self.obj_geom = m.geom(OBJECT_GEOM).id
+            self.obj_geoms = set(np.flatnonzero(m.geom_bodyid == m.body(OBJECT_BODY).id)
+                                 .tolist())
 
     def reset(self, joints: tuple[float, float, float], pose: ObjectPose | None) -> None:
         """Put the finger at `joints` (servos holding them) and the object at `pose`, at rest."""
@@ -261,7 +277,7 @@ class PushWorldSim:
         d = self.data
         for c in d.contact[:d.ncon]:
             pair = {int(c.geom1), int(c.geom2)}
-            if self.obj_geom in pair and pair & self.finger_geoms and c.dist < 0.0005:
+            if pair & self.obj_geoms and pair & self.finger_geoms and c.dist < 0.0005:
                 return True
         return False
 

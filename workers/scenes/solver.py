@@ -37,7 +37,7 @@ class SolverSettings:
 
 
 def grasp_solver(timestep_s: float) -> SolverSettings:
-    """The settings that hold a fingertip grasp (FACTS.md, hand probes): elliptic friction cone,
+    """The settings that hold a fingertip grasp (docs/facts.md): elliptic friction cone,
     impratio 10 and 10 noslip iterations; MuJoCo's defaults drop the object within seconds."""
     return SolverSettings(timestep_s=timestep_s, cone=mujoco.mjtCone.mjCONE_ELLIPTIC,
                           impratio=10.0, noslip_iterations=10, iterations=100)

@@ -16,10 +16,10 @@ from workers.scenes.push_world import CameraModel
 
 GREY_THRESHOLD = 180
 """Keeps the lit camera-facing face of a white or yellow prism; its dimmer top and sides, the
-black mat and background, the dark finger and the LEDs all fall below (FACTS.md probe)."""
+black mat and background, the dark finger and the LEDs all fall below (docs/facts.md)."""
 
 EPSILON_FRACTION = 0.03
-"""approxPolyDP's tolerance as a fraction of the contour's perimeter (FACTS.md: 3-4%)."""
+"""approxPolyDP's tolerance as a fraction of the contour's perimeter (docs/facts.md: 3-4%)."""
 
 MIN_AREA_PX = 60.0
 CORNER_TRIM = 0.2

@@ -149,7 +149,8 @@ function jobRow(id) {
   for (const c of cells) tr.append(el("td", { class: `c-${c}` }));
   const bar = el("span", { class: "bar" });
   bar.append(el("span"));
-  tr.querySelector(".c-progress").append(bar, el("span", { class: "ptext" }));
+  tr.querySelector(".c-progress").append(bar, el("span", { class: "ptext" }),
+                                         el("div", { class: "sub pmsg" }));
   tr.querySelector(".c-curve").append(el("svg:svg", { class: "spark", viewBox: "0 0 120 28" }));
   const cancel = el("button", { class: "cancel", type: "button" }, "cancel");
   cancel.addEventListener("click", ev => { ev.stopPropagation(); cancelJob(id); });
@@ -182,6 +183,7 @@ function drawJobs() {
     tr.querySelector(".bar > span").style.width = `${(100 * frac).toFixed(1)}%`;
     tr.querySelector(".ptext").textContent = `${p.done}/${p.total} ${p.unit}`;
     tr.querySelector(".c-progress").title = p.message || "";
+    tr.querySelector(".pmsg").textContent = p.message || "";  // a DMP job's task error
     tr.querySelector(".c-best").textContent = fmt(p.best);
     tr.querySelector(".c-trials").textContent =
       `${j.trials_done}` + (j.trials_failed ? ` (${j.trials_failed} failed)` : "");
