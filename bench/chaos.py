@@ -39,6 +39,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import zenoh
 
 from client import Client, DexlabError
+from orchestrator.learners import LEARNERS
 from schemas.codec import decode
 from schemas.dmp import DmpDemonstrateJob, DmpRefineJob, DmpReproduceJob, OperatorMotion
 from schemas.es import EsApplyJob, EsGoal, EsPrimitiveJob, EsTableJob, ObjectSpec, OptimizerSpec
@@ -258,8 +259,11 @@ def check(st: Stack, dx: Client, mix: Mix, announced: set[str]) -> dict[str, Any
 
 def run(minutes: float, workers: int = 3, seed: int = 0, in_flight: int = 6,
         data_dir: Path | None = None, port: int = 17950, finish_s: float = 180.0,
-        progress: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run the soak; returns the summary (its `problems` empty when nothing was lost)."""
+        progress: Callable[[str], None] = print, enough_faults: int = 0) -> dict[str, Any]:
+    """Run the soak; returns the summary (its `problems` empty when nothing was lost). The
+    faults run for `minutes`, or, with `enough_faults`, only until that many were injected and
+    a job of every kind was submitted (a test's soak: as short as the machine allows, and as
+    thorough on a slow one, within `minutes`)."""
     rng = random.Random(seed)
     tmp = None
     if data_dir is None:
@@ -277,7 +281,9 @@ def run(minutes: float, workers: int = 3, seed: int = 0, in_flight: int = 6,
             faults = Faults(st, rng).start()
             end = started + minutes * 60
             next_line = started + 60
-            while time.monotonic() < end:
+            while time.monotonic() < end and not (
+                    enough_faults and sum(faults.injected.values()) >= enough_faults
+                    and set(mix.jobs.values()) >= set(LEARNERS)):
                 mix.learn_needs()
                 running = mix.running()
                 for _ in range(0 if running is None else max(0, in_flight - running)):

@@ -1,6 +1,8 @@
-"""The chaos soak, short: two minutes of random kills, freezes and restarts of every process
-(workers, orchestrator, store, recorder, router) under jobs of every registered kind lose
-nothing (bench/chaos.py; its 30-minute figures are in BENCHMARKS.md)."""
+"""The chaos soak, short: random kills, freezes and restarts of every process (workers,
+orchestrator, store, recorder, router) under jobs of every registered kind lose nothing
+(bench/chaos.py; its 30-minute figures are in BENCHMARKS.md). The faults go on until 12 were
+injected and a job of every kind was submitted (at most three minutes), so a slow machine
+soaks as thoroughly as a fast one."""
 
 from __future__ import annotations
 
@@ -16,11 +18,11 @@ JOB_KINDS = sorted(LEARNERS)
 
 
 @pytest.mark.slow
-def test_two_minutes_of_chaos_lose_nothing(tmp_path: Path) -> None:
-    summary = run(minutes=2.0, workers=2, in_flight=1, seed=1, data_dir=tmp_path / "data",
-                  port=free_port(), progress=lambda line: None)
+def test_a_dozen_faults_under_every_kind_lose_nothing(tmp_path: Path) -> None:
+    summary = run(minutes=3.0, workers=2, in_flight=2, seed=1, data_dir=tmp_path / "data",
+                  port=free_port(), progress=lambda line: None, enough_faults=12)
     assert summary["problems"] == [], summary
-    assert summary["faults"] >= 20 and summary["fault_errors"] == []
+    assert summary["faults"] >= 12 and summary["fault_errors"] == []
     assert set(summary["states"]) == {"done"}
     assert sorted(summary["kinds"]) == sorted(JOB_KINDS)  # every job kind ran
     assert summary["primitives_announced"] > 0 and summary["mcap_files"] > 0

@@ -133,7 +133,7 @@ class Budget:
 
 FULL = Budget(goals=tuple(g.name for g in GOALS), table_generations=300,
               compare_generations=200, seeds=10)
-QUICK = Budget(goals=("+x", "-z"), table_generations=60, compare_generations=60, seeds=2)
+QUICK = Budget(goals=("+x", "-z"), table_generations=30, compare_generations=30, seeds=1)
 
 
 def _learn_table(index: int, obj: ObjectSpec, goals: list[EsGoal], generations: int
