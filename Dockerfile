@@ -6,6 +6,8 @@ ENV MUJOCO_GL=egl PYTHONUNBUFFERED=1
 WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY schemas schemas
+COPY methods methods
+COPY scenes scenes
 COPY bus bus
 COPY workers workers
 COPY orchestrator orchestrator

@@ -19,5 +19,6 @@ TEST_WORKERS ?= 3
 test: install  ## the whole test suite, on TEST_WORKERS processes (each test has its own ports)
 	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist worksteal
 
-lint: install
+lint: install  ## ruff, and the packages' layering contracts (pyproject.toml's import-linter)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/lint-imports --no-cache

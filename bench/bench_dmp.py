@@ -16,7 +16,7 @@ import time
 import numpy as np
 from movement_primitives.dmp import DMP
 
-from orchestrator.dmp import KulviciusDmp
+from methods.dmp import KulviciusDmp
 from schemas.dmp import DmpDemoRequest, OperatorMotion
 from workers.executors.dmp import DmpDemoExecutor
 

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from dexlab.reproduce.fuentes import GOALS, NOISE, PROTOTYPES, THRESHOLD, WEIGHTS
-from orchestrator.learners.es import DROP_PENALTY, EsTableLearner, pose_errors, quality
+from methods.es.quality import DROP_PENALTY, pose_errors, quality
+from orchestrator.learners.es import EsTableLearner
 from orchestrator.local import run_local
 from schemas.es import EsScene, EsTableJob, EsTrialRequest, OptimizerSpec, WarmStart
 from workers.executors.es import process_executor

@@ -16,8 +16,10 @@ import time
 
 import numpy as np
 
-from orchestrator.novelty.sequencer import wrap
-from orchestrator.novelty.som import som_map, train_som
+from methods.novelty.sequencer import wrap
+from methods.novelty.som import som_map, train_som
+from methods.shapes.identity import hu_invariants, match_shape
+from scenes.push_world import PARK_POSE, face_plane_y_mm
 from schemas.novelty import (
     SHAPES,
     NoveltyPushRequest,
@@ -25,9 +27,7 @@ from schemas.novelty import (
     PushWorld,
     SomBabbleRequest,
 )
-from shapes.identity import hu_invariants, match_shape
 from workers.executors.novelty import NoveltyPushExecutor, Scene, SomBabbleExecutor
-from workers.scenes.push_world import PARK_POSE, face_plane_y_mm
 from workers.vision.contours import find_led, find_polygon
 
 

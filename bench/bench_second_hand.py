@@ -19,7 +19,7 @@ Run (about 1-2 min a seed on 2 busy cores):
 `.venv/bin/python -m bench.bench_second_hand [--seeds 3] [--generations 150] [--refine 20]
 [--long N] [--method modified_es|cma] [--step RAD]`;
 `.venv/bin/python -m bench.bench_second_hand --calibrate` solves allegro4's default
-virtual-finger gains (workers/scenes/allegro4_es.py) and prints how the two hands agree.
+virtual-finger gains (scenes/allegro4_es.py) and prints how the two hands agree.
 """
 
 from __future__ import annotations
@@ -34,10 +34,12 @@ import mujoco
 import numpy as np
 
 from dexlab.reproduce.fuentes import GOALS, NOISE, THRESHOLD, WEIGHTS
-from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner, pose_errors, quality
+from methods.es.quality import pose_errors, quality
+from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.learners.es_apply import EsApplyLearner
 from orchestrator.learners.es_warm import expected_distance, warm_step
 from orchestrator.local import run_local
+from scenes.hands import vf_of
 from schemas.es import (
     WARM_SIGMA_SCALE,
     EsApplyJob,
@@ -54,7 +56,6 @@ from schemas.es import (
 from schemas.store import Primitive, Provenance
 from workers.executors.es import process_executor
 from workers.grasp import STATE, grasp
-from workers.scenes.hands import vf_of
 
 SOURCE = HandSpec()
 TARGET = HandSpec(name="allegro4")

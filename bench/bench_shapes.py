@@ -29,16 +29,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from orchestrator.novelty.rules import resting_pose
-from schemas.novelty import SHAPES, ObjectPose, PushWorld, ShapeSpec, regular_polygon
-from shapes.identity import (
+from methods.novelty.rules import resting_pose
+from methods.shapes.identity import (
     MEASURES,
     THRESHOLDS,
     Measure,
     match_shape,
 )
+from scenes.push_world import PARK_POSE, centred_polygon, face_plane_y_mm
+from schemas.novelty import SHAPES, ObjectPose, PushWorld, ShapeSpec, regular_polygon
 from workers.executors.novelty import Scene
-from workers.scenes.push_world import PARK_POSE, centred_polygon, face_plane_y_mm
 from workers.vision.contours import EPSILON_FRACTION, find_polygon, object_mask, refine_corners
 
 WORLD = PushWorld(image_width=320, image_height=240)

@@ -29,7 +29,8 @@ import numpy as np
 
 from dexlab import demo
 from dexlab.reproduce.fuentes import GOALS, NOISE, PAPER_THRESHOLD, WEIGHTS, quality
-from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner, pose_errors
+from methods.es.quality import pose_errors
+from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.local import run_local
 from schemas.es import (
     EsGoal,
@@ -130,7 +131,8 @@ def _m(values: list[float], digits: int = 2) -> str:
 
 
 def report(runs: list[dict[str, Any]], objects: str, generations: int) -> str:
-    """The Markdown tables of BENCHMARKS.md's section from the per-seed runs."""
+    """The Markdown tables of docs/benchmarks-history.md's section "Warm-started ES (issue 12)"
+    from the per-seed runs."""
     prototypes, new = OBJECT_SETS[objects]
     n_goals = len(runs[0]["tables"][0]["entries"]) // len(prototypes)
     lines = [f"| table ({len(prototypes)} objects x {n_goals} goals) | trials per entry, mean "

@@ -33,7 +33,8 @@ from dexlab.reproduce.fuentes import (
     quantiles,
     trials_to,
 )
-from orchestrator.learners.es import EsPrimitiveLearner, pose_errors
+from methods.es.quality import pose_errors
+from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.local import run_local
 from schemas.es import EsPrimitiveJob, OptimizerSpec
 from workers.executors.es import process_executor

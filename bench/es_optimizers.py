@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from orchestrator.optim import CmaES, ModifiedES, OnePlusOneES, Optimizer
+from methods.es.optim import CmaES, ModifiedES, OnePlusOneES, Optimizer
 
 DIM = 6
 

@@ -32,7 +32,8 @@ from dexlab.reproduce.fuentes import (
     trials_to,
     true_f,
 )
-from orchestrator.learners.es import EsPrimitiveLearner, pose_errors
+from methods.es.quality import pose_errors
+from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.local import run_local
 from schemas.es import EsPrimitiveJob, OptimizerSpec
 from workers.executors.es import process_executor

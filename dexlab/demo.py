@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from client import Client
-from orchestrator.learners.es import pose_errors
+from methods.es.quality import pose_errors
 from schemas.es import EsGoal, EsTableJob, ObjectSpec, OptimizerSpec
 from services.recorder import wait_recorded
 from services.stack import Stack

@@ -442,7 +442,7 @@ class DmpRolloutAnswer(Wire):
 
 
 class DmpCorrectionSpec(Wire):
-    """The low-dimensional DMP correction a dmp_refine job searches (orchestrator/dmp/correction):
+    """The low-dimensional DMP correction a dmp_refine job searches (methods/dmp/correction):
     a goal offset per pose dimension and, for each position dimension, the weights of a few
     bumps over its kernels. Each scale is one search unit; 0 leaves that part out."""
 

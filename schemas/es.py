@@ -60,18 +60,18 @@ HAND_DEFAULTS: dict[str, dict[str, Any]] = {
                  "link_lengths_mm": (54.0, 38.0, 40.0), "grasp_depth_mm": 110.0},
 }
 """Each registered hand's geometry where it differs from HandSpec's field defaults (those are
-the Utah/MIT-like hand's); workers/scenes/hands.py holds the hands and their builders."""
+the Utah/MIT-like hand's); scenes/hands.py holds the hands and their builders."""
 
 
 class HandSpec(Wire):
     """A hand to build; its virtual-finger mapping is data, through which a command learned on
-    one hand executes on another (services/store/es_lookup.py: carrying a table's commands).
+    one hand executes on another (methods/es/lookup.py: carrying a table's commands).
 
-    `name` picks the registered hand (workers/scenes/hands.py): "utah_mit", the Utah/MIT-like
+    `name` picks the registered hand (scenes/hands.py): "utah_mit", the Utah/MIT-like
     hand, or "allegro4", a position-controlled Allegro-like hand. Geometry left out takes the
     named hand's defaults (`HAND_DEFAULTS`; the field defaults are utah_mit's). The utah_mit
     defaults are where a probe reached every Table 2 goal with < 0.1 deg of tilt (the figures
-    are in the docstring of workers/scenes/utah_hand.py).
+    are in the docstring of scenes/utah_hand.py).
     """
 
     name: Literal["utah_mit", "allegro4"] = Field(
@@ -413,12 +413,12 @@ class EsLookupQuery(Wire):
     hand: HandSpec | None = Field(
         None, description="The hand hand_config was measured on and the command is for; None: "
         "the table's own (only) hand. A table with no entries of this hand carries the command "
-        "of its other hand (services/store/es_lookup.py says how).")
+        "of its other hand (methods/es/lookup.py says how).")
 
 
 class EsLookupAnswer(Wire):
     """The interpolated command, the neighbours it came from, and whether the query lay outside
-    the table (services/store/es_lookup.py `reach` says how that is decided)."""
+    the table (methods/es/lookup.py `reach` says how that is decided)."""
 
     method: Literal["es_table"] = "es_table"
     command: list[float]

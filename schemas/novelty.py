@@ -22,7 +22,7 @@ Point = tuple[Finite, Finite]
 
 ShapeMeasure = Literal["i1", "i2", "i3", "paper"]
 """Eq. 1's form: OpenCV's CONTOURS_MATCH_I1..I3, or `paper`, the printed sum of relative
-differences (shapes/identity.py)."""
+differences (methods/shapes/identity.py)."""
 DEFAULT_SHAPE_MEASURE: ShapeMeasure = "i3"
 """The measure that kept every same-shape pair and rejected the most other shapes by itself on
 the camera-rendered family (bench/bench_shapes.py, BENCHMARKS.md)."""
@@ -37,7 +37,7 @@ POLYGON_DOC = ("Corners (x, z mm), counter-clockwise (a clockwise list is refuse
 SimilarCount = Literal["primitive", "object"]
 """Whose movements eq. 3's C ("the number of times a similar movement has occurred") counts:
 `object`, every movement like a known primitive of the shape so far; `primitive`, those like
-the one primitive the movement merged into (orchestrator/novelty/rules.py argues the reading)."""
+the one primitive the movement merged into (methods/novelty/rules.py argues the reading)."""
 DEFAULT_SIMILAR_COUNT: SimilarCount = "object"
 MemoryMode = Literal["store", "fresh"]
 """Where a novelty job's shape memory starts: the shapes stored in its table, or empty."""
@@ -75,7 +75,7 @@ class ShapeSpec(Wire):
     """A prism whose cross-section in the plane is a simple polygon, convex or not (x, z mm).
 
     The builder re-centres the polygon on its area centroid, so a pose is the centroid's; a
-    concave outline (an L, a U) is built of convex parts (workers/scenes/convex_parts.py).
+    concave outline (an L, a U) is built of convex parts (scenes/convex_parts.py).
     """
 
     name: str = Field("block", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")
@@ -386,7 +386,7 @@ class ShapeData(Wire):
     object_novelty: float
     primitive_keys: list[str] = Field(description="Its push primitives' keys: each is stored "
                                       "at the shape's id with the key's tail after the shape's "
-                                      "key (`.p0`, `.m2`; shapes/stored.py).")
+                                      "key (`.p0`, `.m2`; methods/shapes/stored.py).")
     trials: int
     bored: bool
     pushed_faces: list[int] | None = Field(None, description="The faces pushed at least once "

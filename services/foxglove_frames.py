@@ -6,7 +6,7 @@ counted (arrival), each spanning its recording or `sim_steps` timesteps. What a 
 (`schemas.recording`) becomes `foxglove.FrameTransforms` (world -> every body), fingertip force
 arrows and plot values; the scene's geometry (a `foxglove.SceneUpdate` of every MuJoCo geom,
 locked to its body's frame) and its MJCF are rebuilt from the trial's request with the scene
-builders of `workers.scenes`, so no worker sends them; a push's camera frames become
+builders of `scenes`, so no worker sends them; a push's camera frames become
 `foxglove.CompressedImage` with `foxglove.ImageAnnotations` (contour, vertices, push point,
 fingertip LED). Protobuf messages come from foxglove-sdk's schema classes.
 """
@@ -25,15 +25,15 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from methods.dmp.pose import decode_frames
+from scenes import es_scene, push_world
+from scenes.objects import OBJECT_BODY
 from schemas.dmp import DmpDemoResult, DmpExecResult
 from schemas.es import EsTrialRequest, EsTrialResult
 from schemas.jobs import JobEvent, JobStatus
 from schemas.novelty import NoveltyPushRequest, NoveltyPushResult
 from schemas.recording import TrialRecording
 from schemas.trials import IssuedTrial, TrialOutcome, TrialRequest
-from workers.control.vsf_run import decode_frames
-from workers.scenes import es_scene, push_world
-from workers.scenes.objects import OBJECT_BODY
 
 WORLD = "world"
 """The root frame: MuJoCo's world (z up, metres)."""

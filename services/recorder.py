@@ -28,12 +28,10 @@ dashboards elsewhere.
 
 from __future__ import annotations
 
-import glob
 import heapq
 import json
 import logging
 import queue
-import re
 import threading
 import time
 import uuid
@@ -71,6 +69,8 @@ from schemas.trials import (
 from schemas.versions import RECORDING_VERSION, NewerDataError
 from services import foxglove_frames as fx
 from services.issued import Ack, Held, IssuedAsker, JobTrials, Ledgers, ack_of, read_back
+from services.records_api import RecordsApi
+from services.segments import segments
 
 log = logging.getLogger(__name__)
 
@@ -467,8 +467,6 @@ class Recorder:
     def start(self) -> Recorder:
         """Start the threads, then subscribe and announce the recorder's liveliness token, then
         serve its files (`services.records_api`, which reads them with `segments`)."""
-        from services.records_api import RecordsApi
-
         k = self.keys
         instance = f"{self.shard.name}-{uuid.uuid4().hex[:8]}"
         self._verifier.start()
@@ -930,27 +928,6 @@ class Recorder:
             self._unannounced += dropped
             self._warn.warn("dropped held results of jobs it had to forget")
         self._acknowledge()
-
-
-_SEGMENT = re.compile(r"(?P<job>.+?)(?:\.part(?P<n>\d+))?\.mcap")
-"""A segment file's name: `<job>.mcap`, then `<job>.part2.mcap`, ..."""
-
-
-def segments(target: str | Path, records: Path) -> list[Path]:
-    """Every segment file of one job, in order: `target` is one of them or the job's id (then
-    looked up in `records`)."""
-    path = Path(target)
-    if path.suffix == ".mcap":
-        m = _SEGMENT.fullmatch(path.name)
-        job_id, directory = (m["job"] if m else path.stem), path.parent
-    else:
-        job_id, directory = str(target), records
-    found = []
-    for p in directory.glob(f"{glob.escape(job_id)}*.mcap"):
-        m = _SEGMENT.fullmatch(p.name)
-        if m and m["job"] == job_id:
-            found.append((int(m["n"] or 1), p))
-    return [p for _, p in sorted(found)]
 
 
 def summarize(path: Path) -> dict[str, Any]:

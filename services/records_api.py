@@ -2,7 +2,7 @@
 `records/{recorder}/read` (one bounded chunk of one of them), for dashboards on other machines.
 
 Only what the recorder writes is served: regular files in its `records/` directory named as it
-names a job's segments (`services.recorder.segments`), never a link, never another path; a bad
+names a job's segments (`services.segments`), never a link, never another path; a bad
 name is refused with an `Error` naming the field. The handlers run on zenoh's threads; each reads
 at most `schemas.records.CHUNK_BYTES` of one file.
 """
@@ -20,7 +20,7 @@ from schemas.codec import decode
 from schemas.errors import Error, ErrorCode
 from schemas.keys import Keys
 from schemas.records import RecordChunk, RecordFile, RecordRead, RecordsList, RecordsQuery
-from services.recorder import segments
+from services.segments import segments
 
 
 class RecordsApi:

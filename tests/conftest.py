@@ -61,3 +61,37 @@ def bus(endpoint: str) -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
     for_recorder.close()
     for_test.close()
     router.close()
+
+
+NOVELTY_WORLD_KW = dict(image_width=320, image_height=240, vision_period_s=0.05)
+"""The small camera the novelty tests explore with."""
+
+
+@pytest.fixture(scope="session")
+def som_14x14(tmp_path_factory: pytest.TempPathFactory):
+    """The 14x14 map of 600 babbles that the novelty tests push with, calibrated on the real
+    executor once per run: the first test process to need it writes it under pytest's base
+    temporary directory (shared by the xdist workers) and the others read it (a lock, not a
+    race, decides who calibrates)."""
+    import fcntl
+
+    from orchestrator.learners.novelty import SomCalibrateLearner
+    from orchestrator.local import run_local
+    from schemas.novelty import PushWorld, SomCalibrateJob, SomData
+    from schemas.store import Primitive, Provenance
+    from workers.executors.novelty import SomBabbleExecutor
+
+    spec = SomCalibrateJob(world=PushWorld(**NOVELTY_WORLD_KW), samples=600, batch=300,
+                           rows=14, cols=14, epochs=30, test_points=0)
+    root = tmp_path_factory.getbasetemp()
+    shared = root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root
+    cache = shared / "som_14x14.json"
+    with (shared / "som_14x14.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not cache.exists():
+            (prim,) = run_local(SomCalibrateLearner(spec),
+                                SomBabbleExecutor().run).take_primitives()
+            cache.write_text(prim.data.model_dump_json())
+        data = SomData.model_validate_json(cache.read_text())
+    return Primitive(id="j0.som", provenance=Provenance(job_id="j0", job_kind="som_calibrate",
+                                                        created_at=0.0), data=data)

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from client.demonstrations import load_trajectory, write_mcap
-from orchestrator.dmp import KulviciusDmp, dmp_of, goal_pose, orthonormalise_frames, pose_rollout
-from orchestrator.dmp.kulvicius import gating, kernels
+from methods.dmp import KulviciusDmp, dmp_of, goal_pose, orthonormalise_frames, pose_rollout
+from methods.dmp.kulvicius import gating, kernels
+from methods.errors import LookupFailed
 from orchestrator.learners.dmp import DmpReproduceLearner
 from schemas.dmp import DmpGrasp, DmpPrimitiveData, DmpReproduceJob, DmpRolloutQuery
 from schemas.es import EsPrimitiveData, ObjectSpec
 from schemas.store import Primitive, Provenance
 from services.store.dmp_rollout import lookup_dmp_rollout
-from services.store.errors import LookupFailed
 from services.store.lookups import LOOKUPS
 
 TOL_FRACTION = 0.01

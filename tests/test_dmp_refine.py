@@ -14,8 +14,9 @@ from pydantic import ValidationError
 from scipy.spatial.transform import Rotation
 
 from client import Client, DexlabError
-from orchestrator.dmp import dmp_of
-from orchestrator.dmp.correction import bumps, corrected, correction_size, decode
+from methods.dmp import dmp_of
+from methods.dmp.correction import bumps, corrected, correction_size, decode
+from methods.dmp.pose import decode_frames
 from orchestrator.learners.dmp import DmpDemonstrateLearner, DmpReproduceLearner
 from orchestrator.learners.dmp_refine import DmpRefineLearner
 from orchestrator.local import run_local
@@ -31,7 +32,6 @@ from schemas.errors import ErrorCode
 from schemas.jobs import JobState
 from schemas.store import Primitive, Provenance
 from schemas.trials import TrialRequest, TrialResult
-from workers.control.vsf_run import decode_frames
 from workers.executors import EXECUTORS
 
 SHORT = OperatorMotion(translation_mm=(-5.0, 0.0, 0.0), move_s=0.5, duration_s=0.8)

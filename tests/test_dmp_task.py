@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from orchestrator.dmp import pose_error
+from methods.dmp import pose_error
 from orchestrator.learners.dmp import DmpDemonstrateLearner, DmpReproduceLearner
 from orchestrator.learners.dmp_refine import DmpRefineLearner
 from orchestrator.local import run_local

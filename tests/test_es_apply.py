@@ -18,7 +18,10 @@ import numpy as np
 import pytest
 
 from client import Client, DexlabError
-from orchestrator.learners.es import EsPrimitiveLearner, pose_errors
+from methods.es.index import EsTableIndex
+from methods.es.lookup import interpolate
+from methods.es.quality import pose_errors
+from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.learners.es_apply import EsApplyLearner
 from schemas.errors import ErrorCode
 from schemas.es import (
@@ -37,8 +40,6 @@ from schemas.es import (
 from schemas.jobs import JobStatus
 from schemas.store import Primitive, Provenance
 from services.stack import Stack
-from services.store.es_index import EsTableIndex
-from services.store.es_lookup import interpolate
 from tests.conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from methods.es.optim.cma_es import CmaES
 from orchestrator.learners.base import Ask
 from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.local import run_local
-from orchestrator.optim.cma_es import CmaES
 from schemas.es import (
     EsGoal,
     EsPrimitiveData,

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from scenes.utah_hand import default_vf_map, joint_names, tip_names, vf_matrix
 from schemas.es import EsScene, EsTrialRequest, FixtureSpec, HandSpec, NoiseSpec, ObjectSpec
 from schemas.trials import TRIAL_RESULT
 from workers.executors import EXECUTORS, StepBudgetExceeded, TrialFailed
 from workers.executors.es import EsTrialExecutor, move
 from workers.grasp import STATE, grasp
 from workers.insertion import run_insertion
-from workers.scenes.utah_hand import default_vf_map, joint_names, tip_names, vf_matrix
 from workers.sensing.es_noise import fsr_reading, perceive
 
 QUIET = NoiseSpec(pose_mm=0, pose_deg=0, force_n=0, hysteresis=0)

@@ -13,8 +13,9 @@ import json
 import numpy as np
 import pytest
 
+from methods.es.quality import DROP_PENALTY, quality
 from orchestrator.learners import LEARNERS, Learner
-from orchestrator.learners.es import DROP_PENALTY, EsPrimitiveLearner, EsTableLearner, quality
+from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.local import run_local
 from schemas.es import (
     EsGoal,

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from methods.errors import LookupFailed
+from methods.es.lookup import combine_commands, interpolate
 from schemas.errors import ErrorCode
 from schemas.es import EsLookupQuery, EsPrimitiveData, ObjectSpec
 from schemas.store import Primitive, Provenance
 from services.store.db import PrimitiveDB
-from services.store.errors import LookupFailed
-from services.store.es_lookup import combine_commands, interpolate
 from services.store.lookups import LOOKUPS
 
 J_DIM = 16

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import base64
 import json
+import sys
+import types
 from collections.abc import Callable
 
 import numpy as np
 import pytest
 
-from orchestrator.optim import CmaES, ModifiedES, OnePlusOneES, Optimizer, create, restore
-from orchestrator.optim.base import STEP_BOUNDS
+from methods.es.optim import CmaES, ModifiedES, OnePlusOneES, Optimizer, cma_es, create, restore
+from methods.es.optim.base import STEP_BOUNDS
 from schemas.es import OptimizerSpec
 
 DIM = 6
@@ -236,6 +239,26 @@ def test_checkpoint_mid_run_continues_identically(method: str) -> None:
     assert all(np.array_equal(a, b) for a, b in zip(asked, asked_a + asked_b, strict=True))
     assert np.array_equal(second.recommend(), straight.recommend())
     assert second.generation == straight.generation == 40
+
+
+def test_a_cma_checkpoint_pickled_before_the_move_to_methods_continues(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Jobs' stored CMA pickles name the optimiser's randn class at its old module path."""
+    x_star = optimum(0)
+    straight, asked = drive(FACTORIES["cma"](4), 40, np.random.default_rng(9), x_star)
+    noise = np.random.default_rng(9)
+    first, asked_a = drive(FACTORIES["cma"](4), 20, noise, x_star)
+    old = types.ModuleType(cma_es._OLD_MODULE)
+    old._GeneratorRandn = cma_es._GeneratorRandn  # type: ignore[attr-defined]
+    with monkeypatch.context() as m:
+        for name in ("orchestrator.optim", cma_es._OLD_MODULE):
+            m.setitem(sys.modules, name, old)
+        m.setattr(cma_es._GeneratorRandn, "__module__", cma_es._OLD_MODULE)
+        state = json.loads(json.dumps(first.state()))
+    assert cma_es._OLD_MODULE.encode() in base64.b64decode(state["pickle"])
+    second, asked_b = drive(restore(state), 20, noise, x_star)
+    assert all(np.array_equal(a, b) for a, b in zip(asked, asked_a + asked_b, strict=True))
+    assert np.array_equal(second.recommend(), straight.recommend())
 
 
 @pytest.mark.parametrize("method", sorted(FACTORIES))

@@ -15,10 +15,13 @@ import pytest
 from pydantic import ValidationError
 
 from client import Client, DexlabError
+from methods.novelty.faces import approach_clear, blocked_faces
+from methods.novelty.rules import resting_pose
+from methods.shapes.identity import match_shape, outline_signature
 from orchestrator.learners.novelty import SomCalibrateLearner
 from orchestrator.local import run_local
-from orchestrator.novelty.faces import approach_clear, blocked_faces
-from orchestrator.novelty.rules import resting_pose
+from scenes import push_world
+from scenes.convex_parts import convex_parts, is_convex, triangulate
 from schemas.errors import Error, ErrorCode
 from schemas.jobs import JobState
 from schemas.novelty import (
@@ -32,10 +35,7 @@ from schemas.novelty import (
 )
 from schemas.polygons import orient, polygon_problem, signed_area
 from schemas.store import Primitive, Provenance
-from shapes.identity import match_shape, outline_signature
 from workers.executors.novelty import NoveltyPushExecutor, SomBabbleExecutor
-from workers.scenes import push_world
-from workers.scenes.convex_parts import convex_parts, is_convex, triangulate
 
 L_MM = [(0.0, 0.0), (40.0, 0.0), (40.0, 12.0), (14.0, 12.0), (14.0, 36.0), (0.0, 36.0)]
 U_MM = [(0.0, 0.0), (40.0, 0.0), (40.0, 30.0), (30.0, 30.0), (30.0, 10.0), (10.0, 10.0),

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.novelty.rules import (
+from methods.novelty.rules import (
     INITIAL_FACE_NOVELTY,
     PushPrimitive,
     object_novelty,

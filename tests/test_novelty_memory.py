@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 
 from client import Client
+from methods.novelty.memory import known_entries
+from methods.novelty.rules import INITIAL_FACE_NOVELTY, looks_down, outward_normals
+from methods.shapes.stored import push_primitive_ids
 from orchestrator.learners.base import MemoryLearner, NewPrimitive
 from orchestrator.learners.novelty import (
     NoveltyExploreLearner,
-    SomCalibrateLearner,
     face_reachability,
     primitive_tails,
 )
 from orchestrator.local import run_local
-from orchestrator.novelty.memory import known_entries
-from orchestrator.novelty.rules import INITIAL_FACE_NOVELTY, looks_down, outward_normals
 from schemas.jobs import JobState
 from schemas.novelty import (
     NoveltyExploreJob,
@@ -30,23 +30,17 @@ from schemas.novelty import (
     PushPrimitivesQuery,
     PushWorld,
     ShapeData,
-    SomCalibrateJob,
 )
 from schemas.store import Primitive, Provenance
-from shapes.stored import push_primitive_ids
-from workers.executors.novelty import NoveltyPushExecutor, SomBabbleExecutor
+from workers.executors.novelty import NoveltyPushExecutor
 
 WORLD = PushWorld(image_width=320, image_height=240, vision_period_s=0.05)
 EXPLORE = dict(world=WORLD, max_trials=40)
 
 
 @pytest.fixture(scope="module")
-def som() -> Primitive:
-    spec = SomCalibrateJob(world=WORLD, samples=600, batch=300, rows=14, cols=14, epochs=30,
-                           test_points=0)
-    (prim,) = run_local(SomCalibrateLearner(spec), SomBabbleExecutor().run).take_primitives()
-    return Primitive(id="j0.som", provenance=Provenance(job_id="j0", job_kind="som_calibrate",
-                                                        created_at=0.0), data=prim.data)
+def som(som_14x14: Primitive) -> Primitive:
+    return som_14x14
 
 
 def _stored(job_id: str, new: list[NewPrimitive]) -> dict[str, Primitive]:

@@ -9,14 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from orchestrator.learners.base import NewPrimitive
-from orchestrator.learners.novelty import (
-    NoveltyExploreLearner,
-    SomCalibrateLearner,
-    twins_skipped,
-)
-from orchestrator.local import run_local
-from orchestrator.novelty.rules import (
+from methods.errors import LookupFailed
+from methods.novelty.rules import (
     INITIAL_FACE_NOVELTY,
     PushPrimitive,
     bored_of_object,
@@ -30,7 +24,13 @@ from orchestrator.novelty.rules import (
     resting_pose,
     update_face_novelty,
 )
-from orchestrator.novelty.sequencer import plan_push, wrap
+from methods.novelty.sequencer import plan_push, wrap
+from orchestrator.learners.base import NewPrimitive
+from orchestrator.learners.novelty import (
+    NoveltyExploreLearner,
+    twins_skipped,
+)
+from orchestrator.local import run_local
 from schemas.novelty import (
     SHAPES,
     NoveltyExploreJob,
@@ -40,13 +40,11 @@ from schemas.novelty import (
     PushWorld,
     ShapeData,
     ShapeMatchQuery,
-    SomCalibrateJob,
 )
 from schemas.store import Primitive, Provenance
 from services.store.db import PrimitiveDB
-from services.store.errors import LookupFailed
 from services.store.lookups import LOOKUPS
-from workers.executors.novelty import NoveltyPushExecutor, SomBabbleExecutor
+from workers.executors.novelty import NoveltyPushExecutor
 
 
 # -- Figure 3 and eq. 3 ----------------------------------------------------------------------
@@ -146,12 +144,8 @@ WORLD = PushWorld(image_width=320, image_height=240, vision_period_s=0.05)
 
 
 @pytest.fixture(scope="module")
-def som_primitive() -> Primitive:
-    spec = SomCalibrateJob(world=WORLD, samples=600, batch=300, rows=14, cols=14, epochs=30,
-                           test_points=0)
-    (prim,) = run_local(SomCalibrateLearner(spec), SomBabbleExecutor().run).take_primitives()
-    return Primitive(id="j0.som", provenance=Provenance(job_id="j0", job_kind="som_calibrate",
-                                                        created_at=0.0), data=prim.data)
+def som_primitive(som_14x14: Primitive) -> Primitive:
+    return som_14x14
 
 
 SMALL_EXPLORE = dict(world=WORLD, max_trials=40, seed=3)

@@ -9,7 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from orchestrator.novelty.som import som_map, train_som
+from methods.novelty.som import som_map, train_som
+from scenes.push_world import PushWorldSim, base_height_mm
 from schemas.novelty import (
     SHAPES,
     NoveltyPushRequest,
@@ -19,7 +20,6 @@ from schemas.novelty import (
     SomMap,
 )
 from workers.executors.novelty import NoveltyPushExecutor, SomBabbleExecutor
-from workers.scenes.push_world import PushWorldSim, base_height_mm
 
 WORLD = PushWorld(image_width=320, image_height=240)
 

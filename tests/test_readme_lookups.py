@@ -13,6 +13,7 @@ import shlex
 from pathlib import Path
 
 from dexlab.cli import _spec_doc, parser
+from methods.es.lookup import interpolate
 from schemas.es import (
     EsApplyJob,
     EsGoal,
@@ -24,7 +25,6 @@ from schemas.es import (
     ObjectSpec,
 )
 from schemas.jobs import JOB_SPEC, JobSpec
-from services.store.es_lookup import interpolate
 from workers.grasp import grasp
 
 README = Path(__file__).resolve().parents[1] / "README.md"

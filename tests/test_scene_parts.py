@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from dexlab.reproduce.solak import SMALL
+from scenes import allegro_hand, es_scene, push_world
+from scenes.camera import LOOK_ALONG_Y
+from scenes.solver import SolverSettings, grasp_solver
 from schemas.es import EsScene
 from schemas.novelty import SHAPES, PushWorld
-from workers.scenes import allegro_hand, es_scene, push_world
-from workers.scenes.camera import LOOK_ALONG_Y
-from workers.scenes.solver import SolverSettings, grasp_solver
 
 WORLD = PushWorld(image_width=1280, image_height=960, fovy_deg=50.0, base_x_mm=10.0,
                   timestep_s=0.001)

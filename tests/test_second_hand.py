@@ -17,8 +17,13 @@ import pytest
 from pydantic import ValidationError
 
 from client import Client, DexlabError
+from methods.errors import LookupFailed
+from methods.es.index import EsTableIndex
+from methods.es.lookup import interpolate
 from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.local import run_local
+from scenes.hands import HANDS, vf_of
+from scenes.utah_hand import default_vf_map
 from schemas.es import (
     HAND_DEFAULTS,
     EsApplyResult,
@@ -36,15 +41,10 @@ from schemas.es import (
 )
 from schemas.store import Primitive, Provenance
 from services.stack import Stack
-from services.store.errors import LookupFailed
-from services.store.es_index import EsTableIndex
-from services.store.es_lookup import interpolate
 from tests.conftest import free_port
 from workers.executors.base import TrialFailed
 from workers.executors.es import EsTrialExecutor
 from workers.grasp import STATE, grasp
-from workers.scenes.hands import HANDS, vf_of
-from workers.scenes.utah_hand import default_vf_map
 
 UTAH = HandSpec()
 ALLEGRO = HandSpec(name="allegro4")

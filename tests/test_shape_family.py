@@ -9,6 +9,7 @@ import pytest
 
 from bench.bench_shapes import FAMILY, WORLD, confusion, render_family
 from client import Client, DexlabError
+from methods.shapes.identity import MEASURES, hu_invariants, match_shape
 from schemas.novelty import (
     KnownShape,
     NoveltyPushRequest,
@@ -17,7 +18,6 @@ from schemas.novelty import (
     ShapeMatchQuery,
 )
 from schemas.store import Primitive, Provenance
-from shapes.identity import MEASURES, hu_invariants, match_shape
 from workers.executors.novelty import NoveltyPushExecutor
 
 POSES = 6

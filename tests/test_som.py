@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
+from methods.novelty.som import som_map, train_som
 from orchestrator.learners.novelty import SomCalibrateLearner
 from orchestrator.local import run_local
-from orchestrator.novelty.som import som_map, train_som
 from schemas.novelty import PushWorld, SomBabbleRequest, SomCalibrateJob, SomData
 from workers.executors.novelty import SomBabbleExecutor
 

@@ -72,15 +72,19 @@ def test_only_a_recorders_word_on_this_workers_own_key_empties_its_spool(bus):
     spool = Spool()
     redelivery = Redelivery(worker, keys, "w-1", spool).start()
     try:
-        for name in ("b0", "b1"):
+        for name in ("ready", "b0", "b1"):
             spool.add(name, "j-1", b"{}")
+        deadline = time.monotonic() + 30
+        while spool.acked < 1 and time.monotonic() < deadline:  # until the router routes to
+            other.put(keys.recording_acks("w-1"), encode(RecordingAcks(batches=["ready"])))
+            time.sleep(0.05)  # the worker's subscriber (declared asynchronously)
+        assert spool.acked == 1
         acks = encode(RecordingAcks(batches=["b0", "b1"]))
         other.put(keys.recording_acks("*"), acks)
         other.put(keys.recording_acks("w-2"), acks)  # another worker's
         other.put(keys.recording_acks("w-1"), encode(RecordingAcks(batches=["b1"])))
-        deadline = time.monotonic() + 30
-        while spool.acked < 1 and time.monotonic() < deadline:  # in order on one link
+        while spool.acked < 2 and time.monotonic() < deadline:  # in order on one link
             time.sleep(0.02)
-        assert spool.acked == 1 and names(spool.due([Shard()])) == ["b0"]
+        assert spool.acked == 2 and names(spool.due([Shard()])) == ["b0"]
     finally:
         redelivery.close()

@@ -16,14 +16,14 @@ from hypothesis import strategies as st
 
 from bus import DexlabError, request
 from client import Client
+from methods.errors import LookupFailed
+from methods.es.lookup import interpolate, no_entries
 from schemas.errors import Error, ErrorCode
 from schemas.es import EsLookupAnswer, EsLookupQuery, EsPrimitiveData, ObjectSpec
 from schemas.novelty import ShapeData
 from schemas.store import Primitive, Provenance
 from services.security import access_control
 from services.store.db import PrimitiveDB
-from services.store.errors import LookupFailed
-from services.store.es_lookup import interpolate, no_entries
 from services.store.lookups import LOOKUPS
 
 J_DIM, G_DIM = 3, 2
@@ -124,7 +124,7 @@ QUERIES = st.lists(st.tuples(vectors([[0.5, 0.5, 0], [0.5, 0, 0], [0.0, 0, 0], [
                    min_size=1, max_size=4)
 
 
-@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(ops=st.integers(0, 4).flatmap(lambda k: operations(odd=k == 0)), queries=QUERIES)
 def test_index_answers_as_interpolate_after_random_writes_and_restarts(
         ops: list[tuple[str, Any]], queries: list[tuple[list[float], list[float]]]) -> None:

@@ -9,8 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from schemas.novelty import SHAPES, ObjectPose, PushWorld
-from shapes.identity import (
+from methods.shapes.identity import (
     MEASURES,
     hu_distance,
     hu_invariants,
@@ -18,8 +17,9 @@ from shapes.identity import (
     outline_signature,
     shape_distance,
 )
+from scenes.push_world import PARK_POSE, face_plane_y_mm, tip_plane_y_mm
+from schemas.novelty import SHAPES, ObjectPose, PushWorld
 from workers.executors.novelty import Scene
-from workers.scenes.push_world import PARK_POSE, face_plane_y_mm, tip_plane_y_mm
 from workers.vision.contours import find_led, find_polygon, rotation_between
 
 WORLD = PushWorld(image_width=320, image_height=240)

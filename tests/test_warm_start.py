@@ -16,8 +16,10 @@ import pytest
 from pydantic import ValidationError
 
 from client import Client, DexlabError
+from methods.es.index import EsTableIndex
+from methods.es.quality import quality
 from orchestrator.learners.base import TableLearner
-from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner, quality
+from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.learners.es_warm import COMBINE_RESIDUAL, combination, plan, seed_object
 from orchestrator.local import run_local
 from schemas.errors import ErrorCode
@@ -34,7 +36,6 @@ from schemas.es import (
     WarmStart,
 )
 from schemas.store import Primitive, Provenance
-from services.store.es_index import EsTableIndex
 from tests.test_es_learner import LOW_NOISE, linear_stand_in_hand
 
 BOX, BIG = ObjectSpec(name="box"), ObjectSpec(size_mm=(70, 50, 40), name="big")

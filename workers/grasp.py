@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from scenes.es_scene import EsModel, compile_scene
+from scenes.objects import object_half_width, place_fixture
 from schemas.es import EsScene
 from workers.model_cache import ModelCache
-from workers.scenes.es_scene import EsModel, compile_scene
-from workers.scenes.objects import object_half_width, place_fixture
 
 OPEN_RAD = 0.2
 RAMP_S, HOLD_S, SAG_S = 0.6, 0.4, 0.5

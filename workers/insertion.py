@@ -15,10 +15,10 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from scenes.objects import FIXTURE_BODY, OBJECT_BODY
 from schemas.es import EsScene
 from workers.executors.es import held, move
 from workers.grasp import STATE, grasp, tip_forces
-from workers.scenes.objects import FIXTURE_BODY, OBJECT_BODY
 from workers.sensing.es_noise import pose_change
 
 INSERTED_MM = 5.0

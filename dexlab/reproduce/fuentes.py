@@ -33,7 +33,8 @@ from tqdm import tqdm
 
 from client import Client
 from dexlab.reproduce import insertion
-from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner, pose_errors, quality
+from methods.es.quality import pose_errors, quality
+from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.local import run_local
 from schemas.es import (
     DEFAULT_WEIGHTS,
@@ -653,7 +654,7 @@ def _differences(raw: dict[str, Any], budget: Budget, row0: list[dict], opt: dic
     general = [r for r in raw["generalisation"] if not r["prototype"]]
     lines = [
         "- A simulated hand, not the Utah/MIT hand: geometry, compliance and contact differ, "
-        "so these numbers hold for the simulated hand (its geometry: workers/scenes/"
+        "so these numbers hold for the simulated hand (its geometry: scenes/"
         f"utah_hand.py). Orientation errors of Table 2 here: {min(o_err):.2f}-{max(o_err):.2f} "
         "deg (the paper: 0.26-7.51 deg).",
         "- The paper ran each primitive until an unstated precision threshold, about 50 "

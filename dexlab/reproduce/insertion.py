@@ -30,7 +30,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
-from orchestrator.learners.es import EsPrimitiveLearner, pose_errors
+from methods.es.lookup import combine_commands
+from methods.es.quality import pose_errors
+from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.local import run_local
 from schemas.es import (
     DEFAULT_WEIGHTS,
@@ -42,7 +44,6 @@ from schemas.es import (
     ObjectSpec,
     OptimizerSpec,
 )
-from services.store.es_lookup import combine_commands
 from workers.executors.base import StepBudgetExceeded, TrialFailed
 from workers.executors.es import process_executor
 from workers.insertion import InsertionSession, InsertionStep

@@ -30,6 +30,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
+from methods.novelty.rules import outward_normals, resting_pose
+from methods.novelty.sequencer import plan_push, wrap
 from orchestrator.learners.novelty import (
     NoveltyExploreLearner,
     SomCalibrateLearner,
@@ -39,8 +41,7 @@ from orchestrator.learners.novelty import (
     with_mirrors,
 )
 from orchestrator.local import run_local
-from orchestrator.novelty.rules import outward_normals, resting_pose
-from orchestrator.novelty.sequencer import plan_push, wrap
+from scenes.push_world import PARK_POSE, centred_polygon
 from schemas.novelty import (
     DEFAULT_SIMILAR_COUNT,
     SHAPES,
@@ -59,7 +60,6 @@ from schemas.store import Primitive, Provenance
 from schemas.trials import TrialRequest, TrialResult
 from workers.control.som_reach import SomReach
 from workers.executors.novelty import NoveltyPushExecutor, Scene, SomBabbleExecutor
-from workers.scenes.push_world import PARK_POSE, centred_polygon
 from workers.vision.contours import rotation_between
 
 PAPER_TRIALS = 14
@@ -211,7 +211,7 @@ def block_seeds_table(seeds: list[int], runs: dict[tuple[str, int], NoveltyExplo
     lines = ["## The block over seeds: eq. 3's C per primitive and per object", "",
              "C, \"the number of times a similar movement has occurred\", counted over the "
              "primitive the movement merged into or over the whole object (the default; "
-             "orchestrator/novelty/rules.py gives the reasons). Pushes: all of them; moved: "
+             "methods/novelty/rules.py gives the reasons). Pushes: all of them; moved: "
              "those that moved the block (the paper's trials: Table 3 lists a target point for "
              "each of its 14); still: those that moved nothing, which Figure 3 still counts "
              "toward boredom (-0.2 reached, -0.1 out of reach). Primitives: learned (tips: "

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.dmp import (
+from methods.dmp import (
     KulviciusDmp,
     dmp_of,
     goal_pose,

@@ -2,7 +2,7 @@
 
 Three phases, each a batch of `dmp_exec` rollouts asked at once: the plain (uncorrected)
 reproduction on the job's `repetitions` seeds (generation 0); the search, a population of
-corrections a generation (CMA-ES or the modified ES over `orchestrator.dmp.correction`'s
+corrections a generation (CMA-ES or the modified ES over `methods.dmp.correction`'s
 vector), every rollout of generation g on seed (g - 1) mod repetitions, so that a generation's
 candidates are ranked on the same grasp; and the evaluation of the optimiser's recommendation
 (CMA-ES's mean, the modified ES's parent) and of the best rollout's correction on the same
@@ -19,8 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.dmp import KulviciusDmp, dmp_of, pose_rollout
-from orchestrator.dmp.correction import Correction, corrected, correction_size, decode
+from methods.dmp import KulviciusDmp, dmp_of, pose_rollout
+from methods.dmp.correction import Correction, corrected, correction_size, decode
+from methods.es.optim import CmaES, ModifiedES, restore
+from methods.es.optim.base import Optimizer
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from orchestrator.learners.dmp import (
     MAX_ATTEMPTS,
@@ -31,8 +33,6 @@ from orchestrator.learners.dmp import (
     task_text,
     trial_seed,
 )
-from orchestrator.optim import CmaES, ModifiedES, restore
-from orchestrator.optim.base import Optimizer
 from schemas.dmp import (
     DmpCostSpec,
     DmpExecRequest,

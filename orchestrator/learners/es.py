@@ -25,12 +25,14 @@ from typing import Any
 
 import numpy as np
 
+from methods.es.index import EsTableIndex
+from methods.es.optim import create as create_optimizer
+from methods.es.optim import restore as restore_optimizer
+from methods.es.optim.base import Optimizer, rng_from_state, rng_state
+from methods.es.quality import DROP_PENALTY, POSE_DIM, quality
 from orchestrator.learners import es_warm
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from orchestrator.learners.es_condition import basis, probe_commands
-from orchestrator.optim import create as create_optimizer
-from orchestrator.optim import restore as restore_optimizer
-from orchestrator.optim.base import Optimizer, rng_from_state, rng_state
 from schemas.es import (
     EsGoal,
     EsPrimitiveData,
@@ -49,29 +51,9 @@ from schemas.jobs import JobSpec, Progress
 from schemas.recording import RecordRequest, RecordSpec
 from schemas.store import Primitive
 from schemas.trials import TrialResult
-from services.store.es_index import EsTableIndex
-
-DROP_PENALTY = 1e6
-"""Subtracted from f when the object fell: a drop is a valid, very bad perception."""
 
 VERIFY_ATTEMPTS = 3
 """Fresh-seed retries of the final measurement before an entry is emitted without it."""
-
-POSE_DIM = 6
-"""x, y, z (mm) and azimuth, elevation, roll (deg) of the perception vector."""
-
-
-def quality(goal: np.ndarray, perception: np.ndarray, weights: np.ndarray) -> float:
-    """f(g, p) = -sum_i w_i (g_i - p_i)^2, section 2's metric (0 is perfect, grows with quality)."""
-    return -float(np.sum(weights * (goal - perception) ** 2))
-
-
-def pose_errors(goal: np.ndarray | list[float], perception: np.ndarray | list[float]
-                ) -> tuple[float, float]:
-    """Position (mm) and orientation (deg) error norms |p[:3]-g[:3]|, |p[3:6]-g[3:6]|, as the
-    paper's Table 2 reports them."""
-    d = np.asarray(perception[:6], dtype=float) - np.asarray(goal[:6], dtype=float)
-    return float(np.linalg.norm(d[:3])), float(np.linalg.norm(d[3:6]))
 
 
 def command_dim(hand: HandSpec, optimizer: OptimizerSpec) -> int:

@@ -4,9 +4,9 @@ A zero command grasps the object and measures its configuration j_m (and whether
 alone holds it); the table's two-by-two interpolation gives x* for j_m and the goal; x* is
 executed once and scored. The object is held by the scene's hand: a table learned on another
 hand (each entry records its own) gives it the command carried by goal alone, executed through
-this hand's virtual-finger table (services/store/es_lookup.py says what carries and why).
+this hand's virtual-finger table (methods/es/lookup.py says what carries and why).
 The table is the one the orchestrator listed at submission (`TableLearner`), looked up with
-the store's own index (services.store.es_index), so the learner does no I/O and answers as
+the store's own index (methods.es.index), so the learner does no I/O and answers as
 `store/lookup` would have for that table. With an explicit `command` the one trial that
 executes it also measures j_m, and no table is read. A failed trial is asked again with a fresh
 seed; the job's `max_consecutive_failures` ends a hopeless one.
@@ -18,9 +18,12 @@ from typing import Any
 
 import numpy as np
 
+from methods.errors import LookupFailed
+from methods.es.index import EsTableIndex
+from methods.es.quality import DROP_PENALTY, pose_errors, quality
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from orchestrator.learners.dmp import trial_seed
-from orchestrator.learners.es import DROP_PENALTY, command_dim, pose_errors, quality
+from orchestrator.learners.es import command_dim
 from schemas.es import (
     EsApplyJob,
     EsApplyResult,
@@ -33,8 +36,6 @@ from schemas.es import (
 from schemas.jobs import JobSpec, Progress
 from schemas.store import Primitive
 from schemas.trials import TrialResult
-from services.store.errors import LookupFailed
-from services.store.es_index import EsTableIndex
 
 PHASES = ("grasp", "execute")
 

@@ -13,7 +13,7 @@ entry can start from what the job already knows. Sources, in the order they are 
    are not used: on the simulated hand -x(+25 mm) started -x(-25 mm) at f = -500 against the
    grasp's -1,300 and took longer than a cold start (the hand is not symmetric);
 3. **a stored table's lookup** (mode `table`): the store's two-by-two interpolation
-   (services.store.es_index) for j_m and the goal.
+   (methods.es.index) for j_m and the goal.
 
 The schedule (mode `neighbours`): a grasp trial per object measures j; the object nearest the
 others (the medoid of the j's) is the seed row; its entries learn cold, all in parallel,
@@ -40,12 +40,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import nnls
 
-from orchestrator.optim.base import bounded_step
+from methods.errors import LookupFailed
+from methods.es.index import EsTableIndex
+from methods.es.lookup import pair_weights
+from methods.es.optim.base import bounded_step
 from schemas.es import EsPrimitiveData
 from schemas.store import Primitive
-from services.store.errors import LookupFailed
-from services.store.es_index import EsTableIndex
-from services.store.es_lookup import pair_weights
 
 COMBINE_RESIDUAL = 0.2
 """A goal is a combination of others when the best non-negative scales leave at most this

@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
-from orchestrator.novelty.faces import approach_clear, blocked_faces
-from orchestrator.novelty.memory import known_entries
-from orchestrator.novelty.rules import (
+from methods.es.optim.base import rng_from_state, rng_state
+from methods.novelty.faces import approach_clear, blocked_faces
+from methods.novelty.memory import known_entries
+from methods.novelty.rules import (
     INITIAL_FACE_NOVELTY,
     PushPrimitive,
     bored_of_face,
@@ -33,8 +33,8 @@ from orchestrator.novelty.rules import (
     resting_pose,
     update_face_novelty,
 )
-from orchestrator.novelty.som import nearest_px, som_map, train_som
-from orchestrator.optim.base import rng_from_state, rng_state
+from methods.novelty.som import nearest_px, som_map, train_som
+from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from schemas.jobs import JobSpec, Progress
 from schemas.novelty import (
     MAX_KNOWN_SHAPES,
@@ -250,7 +250,7 @@ class SomCalibrateLearner:
 def approach_reachable(obs: Observation, som: SomData, world: PushWorld, face: int,
                        ratios: np.ndarray) -> np.ndarray:
     """Whether the map reaches the approach point off face `face` at each ratio and the tip's
-    way in from there clears the rest of the outline (orchestrator/novelty/faces.py: inside
+    way in from there clears the rest of the outline (methods/novelty/faces.py: inside
     a concave outline's notch). Faces that look down (lying on the mat) are never reachable.
     """
     px = np.asarray(obs.vertices_px)
@@ -292,7 +292,7 @@ class NoveltyExploreLearner:
     per object or per primitive (`similar_count`, kept in the state so that a resumed run goes
     on with the rule it started with). Shapes and their primitives are emitted at the end.
     The memory starts from the shapes stored in the job's table (`memory` "store",
-    orchestrator/novelty/memory.py): a known object is recognised on its first look and only
+    methods/novelty/memory.py): a known object is recognised on its first look and only
     extended, and its stored shape is rewritten in place. Boredom is eq. 2 under the
     threshold with no reachable face left untried (`_bored_of`).
     """
@@ -595,7 +595,7 @@ class NoveltyExploreLearner:
     def take_primitives(self) -> list[NewPrimitive]:
         """Every shape the run met and its push primitives, once, when the run is over; a
         shape it started from the store is rewritten at its stored id, its primitives at the
-        same tails (shapes/stored.py), so the store keeps one version of each shape."""
+        same tails (methods/shapes/stored.py), so the store keeps one version of each shape."""
         s = self.s
         if not s["done"] or s["emitted"]:
             return []

@@ -38,7 +38,7 @@ from schemas.records import (
 from schemas.store import ListQuery, PrimitiveList
 from schemas.trials import TrialOutcomes
 from services.dashboard.board import Board, primitive_row
-from services.recorder import segments
+from services.segments import segments
 
 log = logging.getLogger(__name__)
 
@@ -230,7 +230,7 @@ class Feed:
 
     def _read_records(self) -> None:
         """Each unfinished (or just finished) job's MCAP segment files: those in the data
-        directory (as the recorder names them, `services.recorder.segments`), then those that
+        directory (as the recorder names them, `services.segments`), then those that
         recorders elsewhere hold (named once: a local file is served from disk)."""
         now = time.monotonic()
         wanted = set(self.board.job_ids(unfinished=True))

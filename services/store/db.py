@@ -18,10 +18,10 @@ from collections.abc import Iterable, Iterator, Sequence
 from itertools import islice
 from pathlib import Path
 
+from methods.es.index import EsTableIndex
 from schemas.es import EsPrimitiveData
 from schemas.store import Primitive
 from schemas.versions import PRIMITIVE_VERSION
-from services.store.es_index import EsTableIndex
 from services.store.rows import DamagedRow, read_row
 
 log = logging.getLogger(__name__)

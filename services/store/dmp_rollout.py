@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from orchestrator.dmp import dmp_of, pose_rollout
+from methods.dmp import dmp_of, pose_rollout
+from methods.errors import LookupFailed
 from schemas.dmp import DmpPrimitiveData, DmpRolloutAnswer, DmpRolloutQuery
 from schemas.errors import ErrorCode
-from services.store.errors import LookupFailed
 from services.store.reader import PrimitiveReader
 
 

@@ -16,8 +16,8 @@ from services.store.reader import PrimitiveReader
 LookupHandler = Callable[[LookupQuery, PrimitiveReader], LookupAnswer]
 
 LOOKUPS: LazyRegistry[LookupHandler] = LazyRegistry({
-    "es_table": "services.store.es_lookup:lookup_es_table",
-    "es_combine": "services.store.es_lookup:lookup_es_combine",
+    "es_table": "services.store.es_table:lookup_es_table",
+    "es_combine": "services.store.es_table:lookup_es_combine",
     "dmp_rollout": "services.store.dmp_rollout:lookup_dmp_rollout",
     "shape_match": "services.store.shape_match:lookup_shape_match",
     "push_primitives": "services.store.shape_match:lookup_push_primitives",

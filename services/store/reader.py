@@ -3,12 +3,10 @@ the registry (services.store.lookups) imports the methods, with no circle."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
+from methods.es.index import EsTableIndex
 from schemas.store import Primitive
-
-if TYPE_CHECKING:  # only a type: the index itself imports the ES lookup's arithmetic
-    from services.store.es_index import EsTableIndex
 
 
 class PrimitiveReader(Protocol):

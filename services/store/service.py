@@ -12,6 +12,7 @@ from pydantic import Field, ValidationError
 
 from bus import DexlabError, payload_of, serve
 from bus.throttle import Throttle
+from methods.errors import LookupFailed
 from schemas.base import Wire
 from schemas.codec import decode
 from schemas.errors import Error, ErrorCode
@@ -35,7 +36,6 @@ from schemas.store import (
 )
 from schemas.versions import NewerDataError
 from services.store.db import PrimitiveDB
-from services.store.errors import LookupFailed
 from services.store.lookups import LOOKUPS
 from services.store.rows import DamagedRow
 

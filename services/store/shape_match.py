@@ -1,7 +1,7 @@
 """The store's lookups of the novelty method (paper 002): which known shape is this contour,
 and which push primitives were learned for a shape.
 
-Shape identity is decided by `shapes.identity`, the same code as the workers' shape
+Shape identity is decided by `methods.shapes.identity`, the same code as the workers' shape
 memory: eq. 1 in the query's measure, the vertex count and the outline signature.
 """
 
@@ -10,6 +10,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from methods.errors import LookupFailed
+from methods.shapes.identity import match_hu, match_shape
+from methods.shapes.stored import push_primitive_ids
 from schemas.errors import ErrorCode
 from schemas.novelty import (
     PushPrimitiveData,
@@ -21,11 +24,8 @@ from schemas.novelty import (
 )
 from schemas.store import Primitive
 from schemas.versions import NewerDataError
-from services.store.errors import LookupFailed
 from services.store.reader import PrimitiveReader
 from services.store.rows import DamagedRow
-from shapes.identity import match_hu, match_shape
-from shapes.stored import push_primitive_ids
 
 
 def lookup_shape_match(query: ShapeMatchQuery, reader: PrimitiveReader) -> ShapeMatchAnswer:
@@ -55,8 +55,8 @@ def lookup_shape_match(query: ShapeMatchQuery, reader: PrimitiveReader) -> Shape
 
 def lookup_push_primitives(query: PushPrimitivesQuery,
                            reader: PrimitiveReader) -> PushPrimitivesAnswer:
-    """The push primitives the shape lists (shapes/stored.py), in the order they were learned;
-    one not yet stored (on its way from the job's outbox) is left out."""
+    """The push primitives the shape lists (methods/shapes/stored.py), in the order they were
+    learned; one not yet stored (on its way from the job's outbox) is left out."""
     shape = reader.get(query.shape_id)
     if shape is None:
         raise LookupFailed(f"no primitive {query.shape_id!r} in the store", field="shape_id",

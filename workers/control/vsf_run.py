@@ -18,6 +18,13 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from methods.dmp.pose import decode_frames, encode_frame
+from scenes.allegro_hand import (
+    OBJECT_CENTRE_M,
+    TIP_RADIUS_M,
+    HandModel,
+    fingertip_forces,
+)
 from workers.control.ik import TipIk
 from workers.control.pid import JointPid
 from workers.control.springs import (
@@ -27,12 +34,6 @@ from workers.control.springs import (
     rest_lengths,
     spring_forces,
     virtual_frame,
-)
-from workers.scenes.allegro_hand import (
-    OBJECT_CENTRE_M,
-    TIP_RADIUS_M,
-    HandModel,
-    fingertip_forces,
 )
 from workers.sensing.force_noise import FingertipSensor, SensorModel
 
@@ -112,24 +113,6 @@ class RunRecord:
     lost_contact_s: np.ndarray = field(default_factory=lambda: np.zeros(4))
 
 
-def encode_frame(p: np.ndarray, rot: np.ndarray) -> np.ndarray:
-    """The 9-number pose of section III: position, then the rotation's x and y axes."""
-    return np.concatenate([p, rot[:, 0], rot[:, 1]])
-
-
-def decode_frames(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (T, 3) and rotations (T, 3, 3) from 9-number poses, re-orthonormalised.
-
-    The x axis is normalised, y is made orthogonal to it (Gram-Schmidt) and z = x cross y.
-    """
-    frames = np.atleast_2d(frames)
-    x = frames[:, 3:6] / np.linalg.norm(frames[:, 3:6], axis=1, keepdims=True)
-    y = frames[:, 6:9] - np.sum(frames[:, 6:9] * x, axis=1, keepdims=True) * x
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
-    z = np.cross(x, y)
-    return frames[:, :3], np.stack([x, y, z], axis=2)
-
-
 def relative_motion(start_frame: np.ndarray, motion: np.ndarray) -> np.ndarray:
     """Carry a start frame along a motion (T, 9) as it moves from its own first pose: the
     origin translates as the motion's origin does and the axes turn as its axes do (both in
@@ -138,12 +121,6 @@ def relative_motion(start_frame: np.ndarray, motion: np.ndarray) -> np.ndarray:
     dp, dr = decode_frames(motion)
     rot = np.einsum("tij,kj,kl->til", dr, dr[0], r0[0])
     return np.column_stack([p0[0] + dp - dp[0], rot[:, :, 0], rot[:, :, 1]])
-
-
-def rotation_error(r_a: np.ndarray, r_b: np.ndarray) -> float:
-    """The angle (rad) of the rotation between two rotation matrices."""
-    c = (np.trace(r_a.T @ r_b) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
 def record_steps(n_steps: int, samples: float) -> set[int]:

@@ -8,6 +8,8 @@ from typing import ClassVar
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from methods.dmp.pose import decode_frames, encode_frame, rotation_error
+from scenes.allegro_hand import build_hand, default_contacts
 from schemas.dmp import (
     DmpDemoRequest,
     DmpDemoResult,
@@ -18,19 +20,9 @@ from schemas.dmp import (
     OperatorMotion,
     VsfSettings,
 )
-from workers.control.vsf_run import (
-    RunRecord,
-    RunSettings,
-    VsfRun,
-    decode_frames,
-    encode_frame,
-    relative_motion,
-    rotation_error,
-    steps_needed,
-)
+from workers.control.vsf_run import RunRecord, RunSettings, VsfRun, relative_motion, steps_needed
 from workers.executors.base import StepBudgetExceeded, TrialFailed
 from workers.model_cache import ModelCache, model_key
-from workers.scenes.allegro_hand import build_hand, default_contacts
 
 MAX_HANDS = 16
 """Compiled hands a worker keeps; the least recently used goes."""

@@ -16,11 +16,11 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
+from scenes.es_scene import EsModel
 from schemas.es import EsTrialRequest, EsTrialResult
 from workers.executors.base import StepBudgetExceeded, TrialFailed
 from workers.grasp import STATE, grasp, tip_forces
 from workers.model_cache import ModelCache
-from workers.scenes.es_scene import EsModel
 from workers.sensing.es_noise import perceive, pose_change
 from workers.tape import Snapshot, Tape
 

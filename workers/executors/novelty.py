@@ -17,6 +17,15 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
+from methods.shapes.identity import hu_invariants, match_shape
+from scenes.push_world import (
+    CAMERA,
+    PARK_POSE,
+    CameraModel,
+    PushWorldSim,
+    face_plane_y_mm,
+    tip_plane_y_mm,
+)
 from schemas.novelty import (
     NoveltyPushRequest,
     NoveltyPushResult,
@@ -30,18 +39,9 @@ from schemas.novelty import (
     SomBabbleResult,
 )
 from schemas.recording import RecordRequest, TrialRecording
-from shapes.identity import hu_invariants, match_shape
 from workers.control.som_reach import SomReach
 from workers.executors.base import StepBudgetExceeded, TrialFailed
 from workers.model_cache import ModelCache, model_key
-from workers.scenes.push_world import (
-    CAMERA,
-    PARK_POSE,
-    CameraModel,
-    PushWorldSim,
-    face_plane_y_mm,
-    tip_plane_y_mm,
-)
 from workers.tape import Tape
 from workers.vision.contours import (
     Polygon,

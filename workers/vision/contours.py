@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from workers.scenes.push_world import CameraModel
+from scenes.push_world import CameraModel
 
 GREY_THRESHOLD = 180
 """Keeps the lit camera-facing face of a white or yellow prism; its dimmer top and sides, the

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.optim.base import as_loss, bounded_step, rng_from_state, rng_state
-from orchestrator.optim.modified_es import SUCCESS_RATE
+from methods.es.optim.base import as_loss, bounded_step, rng_from_state, rng_state
+from methods.es.optim.modified_es import SUCCESS_RATE
 
 
 class OnePlusOneES:

@@ -1,5 +1,5 @@
 """The ES scene, composed of parts: the registered hand, one object, an optional fixture and
-the solver settings that hold a fingertip grasp (`workers.scenes.solver.grasp_solver`).
+the solver settings that hold a fingertip grasp (`scenes.solver.grasp_solver`).
 """
 
 from __future__ import annotations
@@ -9,16 +9,16 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from schemas.es import EsScene
-from workers.scenes.hands import Hand, hand_of, vf_of
-from workers.scenes.objects import (
+from scenes.hands import Hand, hand_of, vf_of
+from scenes.objects import (
     OBJECT_BODY,
     OBJECT_GEOM,
     OBJECT_JOINT,
     add_hex_hole,
     add_object,
 )
-from workers.scenes.solver import grasp_solver
+from scenes.solver import grasp_solver
+from schemas.es import EsScene
 
 
 def contact_params(torsional: float) -> dict:

@@ -7,8 +7,8 @@ concave one built of convex parts, one mesh geom each), on slide-x / slide-z / h
 it slides, lifts and tips within the plane; and a fixed camera ~20 cm away and ~7 cm above the
 mat looking along +y. Lengths in the specs are mm; MuJoCo works in metres.
 
-`build_spec` composes the parts: solver settings (`workers.scenes.solver`, MuJoCo's contact
-defaults), render settings and the camera (`workers.scenes.camera`), the mat (`add_mat`), the
+`build_spec` composes the parts: solver settings (`scenes.solver`, MuJoCo's contact
+defaults), render settings and the camera (`scenes.camera`), the mat (`add_mat`), the
 finger (`add_finger`) and the prism (`add_prism`).
 """
 
@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from scenes.camera import add_camera, set_render
+from scenes.convex_parts import convex_parts
+from scenes.solver import SolverSettings
 from schemas.novelty import ObjectPose, PushWorld, ShapeSpec
 from schemas.polygons import signed_area
-from workers.scenes.camera import add_camera, set_render
-from workers.scenes.convex_parts import convex_parts
-from workers.scenes.solver import SolverSettings
 
 CAMERA = "webcam"
 OBJECT_BODY = "object"

@@ -2,7 +2,7 @@
 coplanar flexion hinges, capsule links, a sphere tip with a touch sensor) and position servos;
 and the planar flexion IK a grasp uses to put a tip on the object.
 
-A hand module (workers/scenes/utah_hand.py, workers/scenes/allegro4_es.py) says where each
+A hand module (scenes/utah_hand.py, scenes/allegro4_es.py) says where each
 finger stands and how its hinges point (`FingerFrame`), its joint ranges and servo gains; these
 parts build it. Hand geoms use contype 2 / conaffinity 0, so they never collide with each other.
 """

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from orchestrator.novelty.rules import INITIAL_FACE_NOVELTY, PushPrimitive
+from methods.novelty.rules import INITIAL_FACE_NOVELTY, PushPrimitive
+from methods.shapes.stored import push_primitive_ids
 from schemas.novelty import PushPrimitiveData, ShapeData
 from schemas.store import Primitive
-from shapes.stored import push_primitive_ids
 
 
 def stored_primitive(data: PushPrimitiveData) -> PushPrimitive:

@@ -7,9 +7,9 @@ object), capsule links and a sphere tip with a site where the Jacobian and the f
 Every joint has a torque motor (the controller in `workers.control` computes the torques).
 The prism's long axis lies along y, so the fingers press on its two yz faces (paper, Fig. 3b).
 
-The scene is composed of parts: the grasp solver settings (`workers.scenes.solver`: without
+The scene is composed of parts: the grasp solver settings (`scenes.solver`: without
 noslip the fingertips cannot carry the object's weight at any stiffness), a light, the hand
-(`add_hand`: palm, fingers, motors, tip sites) and the object (`workers.scenes.objects`). The
+(`add_hand`: palm, fingers, motors, tip sites) and the object (`scenes.objects`). The
 fingers are their own part, not `hand_parts.add_finger`: that finger is another model (abduction
 and MCP hinges share one body, links start at the joint, position servos, a touch sensor), so
 sharing it would change this hand's bodies, masses and actuators.
@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from scenes.objects import OBJECT_BODY, OBJECT_JOINT, add_object
+from scenes.solver import grasp_solver
 from schemas.es import ObjectSpec
-from workers.scenes.objects import OBJECT_BODY, OBJECT_JOINT, add_object
-from workers.scenes.solver import grasp_solver
 
 FINGERS: tuple[str, ...] = ("index", "middle", "ring", "thumb")
 """Index first and thumb last, as eq. (1) numbers them (p_1 index, p_n thumb)."""

@@ -33,8 +33,8 @@ import math
 import mujoco
 import numpy as np
 
+from scenes.hand_parts import FingerFrame, add_finger, add_palm, add_servos
 from schemas.es import HandSpec, VfMapRow
-from workers.scenes.hand_parts import FingerFrame, add_finger, add_palm, add_servos
 
 FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring")
 """Thumb first: it is virtual finger 1 (index 0); the others form virtual finger 2."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from orchestrator.dmp.kulvicius import KulviciusDmp
+from methods.dmp.kulvicius import KulviciusDmp
 from schemas.dmp import DmpPrimitiveData
 
 

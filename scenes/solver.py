@@ -1,8 +1,8 @@
 """The solver-settings part every scene is composed with: the MjSpec option fields it sets.
 
 One place for the step, integrator and contact solver, so that the scenes that hold a fingertip
-grasp (workers/scenes/es_scene.py, workers/scenes/allegro_hand.py) share one setting and the
-push world (workers/scenes/push_world.py) states that it keeps MuJoCo's contact defaults.
+grasp (scenes/es_scene.py, scenes/allegro_hand.py) share one setting and the
+push world (scenes/push_world.py) states that it keeps MuJoCo's contact defaults.
 """
 
 from __future__ import annotations

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orchestrator.dmp.kulvicius import ALPHA_Z, BETA_Z, KulviciusDmp
-from orchestrator.dmp.pose import goal_pose
+from methods.dmp.kulvicius import ALPHA_Z, BETA_Z, KulviciusDmp
+from methods.dmp.pose import goal_pose
 from schemas.dmp import DmpCorrectionSpec
 
 POSITION_DIMS = 3

@@ -8,13 +8,14 @@ our own seeded Generator (pycma's ``randn`` option), so a pickled checkpoint con
 from __future__ import annotations
 
 import base64
+import io
 import pickle
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from orchestrator.optim.base import STEP_BOUNDS, as_loss
+from methods.es.optim.base import STEP_BOUNDS, as_loss
 
 POPSIZE = 3
 """Three trials per generation, the paper's budget (parent, mutant, extrapolant)."""
@@ -31,6 +32,17 @@ class _GeneratorRandn:
 
     def __call__(self, *shape: int) -> np.ndarray:
         return self.rng.standard_normal(shape)
+
+
+_OLD_MODULE = "orchestrator.optim.cma_es"
+"""This module's path when older checkpoints were pickled: they name `_GeneratorRandn` there."""
+
+
+class _Unpickler(pickle.Unpickler):
+    """Reads a checkpoint's pickle, one pickled before this module moved included."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        return super().find_class(__name__ if module == _OLD_MODULE else module, name)
 
 
 class CmaES:
@@ -104,7 +116,7 @@ class CmaES:
     def from_state(cls, state: dict[str, Any]) -> CmaES:
         """The optimiser `state()` described (the checkpoint is our own, trusted pickle)."""
         obj = cls.__new__(cls)
-        obj._es = pickle.loads(base64.b64decode(state["pickle"]))
+        obj._es = _Unpickler(io.BytesIO(base64.b64decode(state["pickle"]))).load()
         if "target" not in state:  # a checkpoint from when pycma checked the target itself
             old, best = float(obj._es.opts["ftarget"]), obj._es.best.f
             state = {"target": old, "target_stop": {"target": float(best)}

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.optim.base import as_loss, bounded_step, rng_from_state, rng_state
+from methods.es.optim.base import as_loss, bounded_step, rng_from_state, rng_state
 
 SUCCESS_RATE = 0.2
 """Rechenberg's 1/5: grow a step length when more than this fraction of tries succeeded."""

@@ -3,11 +3,11 @@ its best entry, as numpy arrays, so a lookup scans the rows and one pair of rows
 
 `PrimitiveDB` builds it from SQLite on the table's first lookup and keeps it current on every
 put and delete under its write lock, so a restarted store rebuilds it from the file. It answers
-as `es_lookup.interpolate` does over the same entries in the store's list order (created_at,
+as `lookup.interpolate` does over the same entries in the store's list order (created_at,
 id): the same row means (summed in that order), the same best cell (highest f, the first on
 ties), the same neighbours at equal distances (the first row or goal in that order wins),
 hence the same `Reach`. Each hand the table's entries were learned on has its own rows
-(`_HandIndex`); a lookup reads one of them (es_lookup.py's `choose_hand`).
+(`_HandIndex`); a lookup reads one of them (lookup.py's `choose_hand`).
 
 The row scan is numpy, not scipy's cKDTree: 16-D rows of 1,000 objects scan in ~50 us (a tree
 query: ~20 us, both far under a bus round trip), a tree must be rebuilt after writes (45 ms at
@@ -25,9 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.es import EsLookupAnswer, EsPrimitiveData, HandSpec
-from schemas.store import Primitive
-from services.store.es_lookup import (
+from methods.es.lookup import (
     Cell,
     Reach,
     blend,
@@ -38,6 +36,8 @@ from services.store.es_lookup import (
     pair_weights,
     reach,
 )
+from schemas.es import EsLookupAnswer, EsPrimitiveData, HandSpec
+from schemas.store import Primitive
 
 Goal = tuple[float, ...]
 Order = tuple[float, str]
@@ -51,7 +51,7 @@ class _Entry:
     id: str
     order: Order
     hand: str
-    """`es_lookup.hand_key` of the hand it was learned on."""
+    """`lookup.hand_key` of the hand it was learned on."""
     row: str
     hand_config: np.ndarray
     goal: Goal
@@ -111,7 +111,7 @@ def _ties(distances: np.ndarray, k: int) -> np.ndarray:
 
 class EsTableIndex:
     """The lookup index of one ES table, one `_HandIndex` per hand its entries were learned on
-    (es_lookup.py: a query reads its own hand's, or carries another's); every method is safe
+    (lookup.py: a query reads its own hand's, or carries another's); every method is safe
     from any thread."""
 
     def __init__(self, table: str, primitives: Iterable[Primitive] = ()) -> None:
@@ -189,7 +189,7 @@ class _HandIndex:
         return self._block(np.asarray(hand_config, dtype=float), np.asarray(goal, dtype=float))
 
     def carry(self, goal: Sequence[float]) -> tuple[list[Cell], Reach]:
-        """The cells and reach of `es_lookup.carry` over this hand's entries: the two goals
+        """The cells and reach of `lookup.carry` over this hand's entries: the two goals
         nearest g* (first seen first on ties), each goal's weight shared by the rows holding it."""
         check_dimensions(*self._lengths, None, goal)
         (j_dim,) = self._lengths[0]

@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.optim.base import Optimizer, bounded_step
-from orchestrator.optim.cma_es import CmaES
-from orchestrator.optim.modified_es import ModifiedES
-from orchestrator.optim.one_plus_one import OnePlusOneES
+from methods.es.optim.base import Optimizer, bounded_step
+from methods.es.optim.cma_es import CmaES
+from methods.es.optim.modified_es import ModifiedES
+from methods.es.optim.one_plus_one import OnePlusOneES
 from schemas.es import OptimizerSpec
 
 OPTIMIZERS: dict[str, type[ModifiedES] | type[OnePlusOneES] | type[CmaES]] = {

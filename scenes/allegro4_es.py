@@ -1,10 +1,10 @@
 """A position-controlled four-fingered Allegro-like hand for the ES method, built with MjSpec.
 
-The second hand of the registry (workers/scenes/hands.py), to carry primitives learned on the
+The second hand of the registry (scenes/hands.py), to carry primitives learned on the
 Utah/MIT-like hand to a hand of another shape. Same frame as that hand (palm at z = 0, fingers
 hanging -z, index, middle and ring in a row along x at y = +W/2, the thumb opposed at y = -W/2)
-and the same parts (workers/scenes/hand_parts.py), but:
-- the Allegro's long fingers (links 54/38/40 mm to the tip centre, as workers/scenes/
+and the same parts (scenes/hand_parts.py), but:
+- the Allegro's long fingers (links 54/38/40 mm to the tip centre, as scenes/
   allegro_hand.py), which pinch the object nearly straight and deep (110 mm below the palm)
   instead of in a wide hook at 65 mm; the thumb stands 120 mm from the finger row (the
   Allegro's own 90 mm leaves the fingers too little travel outward for Table 2's y goals:
@@ -15,7 +15,7 @@ and the same parts (workers/scenes/hand_parts.py), but:
 - the Allegro's travel (its joint ranges, rad converted to deg) and stiffer servos for the
   longer levers.
 The finger pitch is 24 mm, not the Allegro's 35-45 mm: the 60 mm box the ES goals are learned
-on must fit under three tips (workers/scenes/allegro_hand.py grasps a longer prism).
+on must fit under three tips (scenes/allegro_hand.py grasps a longer prism).
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import math
 
 import mujoco
 
+from scenes.hand_parts import FingerFrame, add_finger, add_palm, add_servos
 from schemas.es import HandSpec, VfMapRow
-from workers.scenes.hand_parts import FingerFrame, add_finger, add_palm, add_servos
 
 FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring")
 """Thumb first, as on every ES hand: it is virtual finger 1 and the first tactile reading."""
@@ -41,7 +41,7 @@ JOINT_RANGES_DEG: dict[str, tuple[float, float]] = {
     "pip": (-28.6, 98.0),
     "dip": (-28.6, 92.8),
 }
-"""workers/scenes/allegro_hand.py's travel (rad) in degrees; the thumb turns +-40 deg."""
+"""scenes/allegro_hand.py's travel (rad) in degrees; the thumb turns +-40 deg."""
 
 KP_FINGER = 3.0
 KP_THUMB = 9.0

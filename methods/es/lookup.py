@@ -11,7 +11,7 @@ rows j_p, j_q and the two nearest goals g_r, g_s give
 (i, j) multiplies the cell of the OTHER row and goal, so each neighbour weighs by the other's
 distance — linear interpolation, exact at the table's own entries.
 
-The store answers "es_table" from `es_index.EsTableIndex` (arrays kept per table, so a lookup
+The store answers "es_table" from `index.EsTableIndex` (arrays kept per table, so a lookup
 costs the same at 24 and 100,000 entries); `interpolate` below is the brute-force statement of
 the same lookup over a list of entries, which that index is tested against, and both end in
 `blend`. Every answer says whether the query lay outside the table (`reach`): the formula's
@@ -23,7 +23,7 @@ HandSpec()), and a query names the hand its j_m was measured on and its command 
 paper's lookup runs over that hand's own entries. A table that has none carries the command of
 its (one) other hand, and what is carried is the virtual-finger command itself: every
 registered hand's default table gives each of its six numbers the same object motion
-(workers/scenes/hands.py), so x is executed as stored, through the target hand's own vf matrix.
+(scenes/hands.py), so x is executed as stored, through the target hand's own vf matrix.
 The hand configuration is not carried: j is the angles of one hand's joints after its grasp,
 and another hand's j_m measures its own kinematics and posture (different links, joints and
 depth), not the object in the source hand's coordinates. Mapping it across (each hand's forward
@@ -42,18 +42,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from methods.errors import LookupFailed
 from schemas.errors import ErrorCode
-from schemas.es import (
-    EsCombineAnswer,
-    EsCombineQuery,
-    EsLookupAnswer,
-    EsLookupQuery,
-    EsNeighbour,
-    EsPrimitiveData,
-    HandSpec,
-)
-from services.store.errors import LookupFailed
-from services.store.reader import PrimitiveReader
+from schemas.es import EsLookupAnswer, EsNeighbour, EsPrimitiveData, HandSpec
 
 
 def combine_commands(commands: Sequence[Sequence[float]], scales: Sequence[float]) -> list[float]:
@@ -263,27 +254,3 @@ def blend(used: Sequence[Cell], where: Reach,
                           config_spacing=where.config_spacing,
                           nearest_goal_distance=where.goal_distance,
                           goal_spacing=where.goal_spacing, carried_from=carried_from)
-
-
-def lookup_es_table(query: EsLookupQuery, reader: PrimitiveReader) -> EsLookupAnswer:
-    """The store's "es_table" lookup: interpolate the query's table (section 2.2) from its index."""
-    return reader.es_index(query.table).lookup(query.hand_config, query.goal, query.hand)
-
-
-def lookup_es_combine(query: EsCombineQuery, reader: PrimitiveReader) -> EsCombineAnswer:
-    """The store's "es_combine" lookup: scale and add stored primitives (section 2)."""
-    parts = []
-    for k, primitive_id in enumerate(query.primitive_ids):
-        found = reader.get(primitive_id)
-        if found is None or not isinstance(found.data, EsPrimitiveData):
-            raise LookupFailed(f"no ES primitive {primitive_id!r} in the store",
-                               field=f"primitive_ids.{k}", code=ErrorCode.NOT_FOUND)
-        parts.append(found.data)
-    try:
-        command = combine_commands([p.command for p in parts], query.scales)
-        goal = combine_commands([p.goal for p in parts], query.scales)
-    except ValueError as exc:
-        raise LookupFailed(f"the primitives do not combine: {exc}",
-                           field="primitive_ids") from None
-    return EsCombineAnswer(command=command, goal=goal)
-

@@ -7,7 +7,7 @@ Every hand here has two virtual fingers of three parameters each (thumb = VF1, t
 fingers = VF2; dof 0 moves the tip along the finger row, +x; dof 1 is the MCP and dof 2 the
 last two flexions together on the Utah/MIT-like hand), and a hand's default table gives them
 the same meaning: each virtual parameter moves the virtual fingertip the way, and as far as, it
-does on the Utah/MIT-like hand at the default box's grasp (workers/scenes/allegro4_es.py; the
+does on the Utah/MIT-like hand at the default box's grasp (scenes/allegro4_es.py; the
 gains are solved by `python -m bench.bench_second_hand --calibrate`). One 6-D command then
 means the same object motion on every hand: that is what carries a primitive to another hand.
 """
@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scenes import allegro4_es, utah_hand
+from scenes.hand_parts import flexion_ik
+from scenes.utah_hand import vf_matrix
 from schemas.es import HandSpec, VfMapRow
-from workers.scenes import allegro4_es, utah_hand
-from workers.scenes.hand_parts import flexion_ik
-from workers.scenes.utah_hand import vf_matrix
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""The one exception a store lookup raises, in a module of its own so every method imports it."""
+"""The one exception a method's lookup raises (the ES table's, and each store lookup's): the
+store replies with its `Error`."""
 
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from orchestrator.novelty.rules import outward_normals
+from methods.novelty.rules import outward_normals
 
 PATH_SAMPLES = 6
 """Tip positions checked along the approach, start and touch included."""
