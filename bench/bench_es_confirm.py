@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from dexlab.reproduce.fuentes import GOALS, NOISE, PROTOTYPES, THRESHOLD, WEIGHTS
+from dexlab.reproduce.fuentes_setup import GOALS, NOISE, PROTOTYPES, THRESHOLD, WEIGHTS
 from methods.es.quality import DROP_PENALTY, pose_errors, quality
 from orchestrator.learners.es import EsTableLearner
 from orchestrator.local import run_local

@@ -27,13 +27,13 @@ from bus import request
 from client import Client, DexlabError
 from schemas.es import (
     EsGoal,
-    EsLookupQuery,
     EsPrimitiveData,
     EsPrimitiveJob,
     EsTableJob,
     ObjectSpec,
     OptimizerSpec,
 )
+from schemas.es_lookup import EsLookupQuery
 from schemas.jobs import JobState
 from schemas.store import Primitive, Provenance, PutReply
 from services.stack import Stack

@@ -28,7 +28,6 @@ from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.local import run_local
 from schemas.es import (
     EsGoal,
-    EsLookupQuery,
     EsPrimitiveData,
     EsPrimitiveJob,
     EsTableJob,
@@ -37,6 +36,7 @@ from schemas.es import (
     OptimizerSpec,
     WarmStart,
 )
+from schemas.es_lookup import EsLookupQuery
 from schemas.store import Primitive, Provenance, PutReply
 from services.stack import Stack
 from workers.executors.es import process_executor

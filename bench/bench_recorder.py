@@ -38,7 +38,7 @@ from schemas.trials import (
     TrialOutcome,
     TrialOutcomes,
 )
-from services.recorder import summarize
+from services.recorder_files import summarize
 from services.router import open_router
 
 ROOT = Path(__file__).resolve().parent.parent

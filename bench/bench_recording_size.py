@@ -34,7 +34,8 @@ from schemas.es import EsPrimitiveJob, EsTrialRequest, OptimizerSpec
 from schemas.jobs import JobState
 from schemas.recording import RecordRequest, RecordSpec
 from schemas.trials import TrialOutcome, TrialOutcomes
-from services.recorder import segments, summarize_job
+from services.recorder_files import summarize_job
+from services.segments import segments
 from services.stack import Stack
 from workers.executors.es import EsTrialExecutor
 

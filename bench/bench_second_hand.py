@@ -33,7 +33,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from dexlab.reproduce.fuentes import GOALS, NOISE, THRESHOLD, WEIGHTS
+from dexlab.reproduce.fuentes_setup import GOALS, NOISE, THRESHOLD, WEIGHTS
 from methods.es.quality import pose_errors, quality
 from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.learners.es_apply import EsApplyLearner
@@ -43,7 +43,6 @@ from scenes.hands import vf_of
 from schemas.es import (
     WARM_SIGMA_SCALE,
     EsApplyJob,
-    EsApplyResult,
     EsGoal,
     EsPrimitiveJob,
     EsScene,
@@ -53,6 +52,7 @@ from schemas.es import (
     NoiseSpec,
     OptimizerSpec,
 )
+from schemas.es_lookup import EsApplyResult
 from schemas.store import Primitive, Provenance
 from workers.executors.es import process_executor
 from workers.grasp import STATE, grasp

@@ -25,7 +25,8 @@ import numpy as np
 
 from bus import request
 from client import Client
-from schemas.es import EsLookupQuery, EsPrimitiveData, ObjectSpec
+from schemas.es import EsPrimitiveData, ObjectSpec
+from schemas.es_lookup import EsLookupQuery
 from schemas.store import Primitive, Provenance, PutReply
 from services.stack import Stack
 from services.store.db import PrimitiveDB

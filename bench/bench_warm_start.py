@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from dexlab import demo
-from dexlab.reproduce.fuentes import GOALS, NOISE, PAPER_THRESHOLD, WEIGHTS, quality
-from methods.es.quality import pose_errors
+from dexlab.reproduce.fuentes_setup import GOALS, NOISE, PAPER_THRESHOLD, WEIGHTS
+from methods.es.quality import pose_errors, quality
 from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.local import run_local
 from schemas.es import (

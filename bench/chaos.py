@@ -46,7 +46,8 @@ from schemas.es import EsApplyJob, EsGoal, EsPrimitiveJob, EsTableJob, ObjectSpe
 from schemas.jobs import JobEvent, JobSpec, JobStatus
 from schemas.novelty import NoveltyExploreJob, PushWorld, SomCalibrateJob
 from schemas.null import NullJob
-from services.recorder import segments, summarize
+from services.recorder_files import summarize
+from services.segments import segments
 from services.stack import Stack
 
 WORLD = PushWorld(image_width=320, image_height=240, vision_period_s=0.05)

@@ -18,7 +18,7 @@ import argparse
 
 import numpy as np
 
-from dexlab.reproduce.fuentes import GOALS, NOISE, PROTOTYPES, THRESHOLD, WEIGHTS, trials_to
+from dexlab.reproduce.fuentes_setup import GOALS, NOISE, PROTOTYPES, THRESHOLD, WEIGHTS, trials_to
 from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.local import run_local
 from schemas.es import EsGoal, EsPrimitiveJob, EsScene, EsTrialRequest, NoiseSpec, OptimizerSpec

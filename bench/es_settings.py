@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from dexlab.reproduce.fuentes import (
+from dexlab.reproduce.fuentes_setup import (
     GOALS,
     NOISE,
     PAPER_GENERATIONS,

@@ -23,7 +23,8 @@ from tqdm import tqdm
 from bus import BusTimeout, DexlabError, open_session, request, request_all
 from schemas.codec import WireError, decode, encode
 from schemas.errors import Error, ErrorCode
-from schemas.es import EsApplyJob, EsApplyResult, EsGoal, EsScene, HandSpec, ObjectSpec
+from schemas.es import EsApplyJob, EsGoal, EsScene, HandSpec, ObjectSpec
+from schemas.es_lookup import EsApplyResult
 from schemas.jobs import (
     JOB_SPEC,
     CancelReply,

@@ -24,7 +24,8 @@ from mcap.writer import CompressionType, Writer
 from pydantic import ValidationError
 from scipy.spatial.transform import Rotation
 
-from schemas.dmp import OperatorMotion, poses_problem, times_problem
+from schemas.dmp import OperatorMotion
+from schemas.motion_checks import poses_problem, times_problem
 
 TOPIC = "/dmp/demonstration"
 RECORDED_TOPIC = "/trials/result"

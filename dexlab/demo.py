@@ -25,7 +25,7 @@ import numpy as np
 from client import Client
 from methods.es.quality import pose_errors
 from schemas.es import EsGoal, EsTableJob, ObjectSpec, OptimizerSpec
-from services.recorder import wait_recorded
+from services.recorder_files import wait_recorded
 from services.stack import Stack
 
 PROTOTYPES = [ObjectSpec(shape="box", size_mm=(60, 40, 40), mass_g=75, name="box-40"),

@@ -6,7 +6,9 @@ trials, checkpoints what changed and records the lease attempts granted since, a
 SQLite transaction (group commit), then publishes and hands the new trials to parked workers.
 The lease path (orchestrator.leases) only touches the scheduler, so it never waits for this.
 A transaction that fails (a full disk, an I/O error) takes the in-memory state of its jobs back
-with it: they are reloaded from their last commit and the change is retried.
+with it: they are reloaded from their last commit and the change is retried. What a change
+publishes waits in orchestrator.publish until it commits; learned primitives leave through
+orchestrator.outbox; workers' tokens are followed by orchestrator.liveness.
 """
 
 from __future__ import annotations
@@ -24,25 +26,24 @@ from typing import Any
 
 import zenoh
 
-from bus import DexlabError, request, trace
+from bus import DexlabError, trace
 from bus.throttle import Throttle
+from orchestrator.active import ActiveJob
 from orchestrator.jobdb import JobDB, JobRow
 from orchestrator.learners import LEARNERS, Learner, PartedLearner
 from orchestrator.learners.base import FailingLearner
+from orchestrator.liveness import Liveness
 from orchestrator.migrations import migrate_checkpoint, migrate_spec
+from orchestrator.outbox import Outbox
+from orchestrator.publish import Publisher
 from orchestrator.scheduler import Scheduler
-from schemas.codec import encode
 from schemas.errors import Error, ErrorCode
-from schemas.jobs import JOB_SPEC, JobEvent, JobSpec, JobState, Progress
+from schemas.jobs import JOB_SPEC, JobSpec, JobState
 from schemas.keys import Keys
-from schemas.store import Primitive, Provenance, PutManyQuery, PutManyReply
 from schemas.trials import TrialOutcome, TrialResult
 from schemas.versions import CHECKPOINT_VERSION, NewerDataError
 
 log = logging.getLogger(__name__)
-
-DEPARTED_S = 600.0
-"""How long a worker whose token went is remembered as gone (leased nothing meanwhile)."""
 
 Concluded = tuple[str, TrialResult | None, str | None, str | None]
 """(trial id, result or None, error, worker id) of one counted trial."""
@@ -65,31 +66,11 @@ class DriverConfig:
     any later one, and published on a tick or before the job's next other event."""
 
 
-@dataclass
-class ActiveJob:
-    """A running job in memory: its learner and its counters."""
-
-    row_id: str
-    spec: Any
-    learner: Learner
-    seq: int = 0
-    event_seq: int = 0
-    trials_done: int = 0
-    trials_failed: int = 0
-    consecutive_failures: int = 0
-    finishing: bool = False
-    parts_synced: bool = False  # the stored checkpoint parts match the learner's last write
-    held_event: JobEvent | None = None  # a progress event waiting for its turn
-    progress_at: float = 0.0  # when its last progress event was published (monotonic)
-
-
 class JobDriver:
     """Jobs, learners and their SQLite state; every learner call happens under `lock`."""
 
     def __init__(self, session: zenoh.Session, keys: Keys, db: JobDB, sched: Scheduler,
                  wake_leases: Callable[[], None], cfg: DriverConfig) -> None:
-        self.session = session
-        self.keys = keys
         self.db = db
         self.sched = sched
         self.wake_leases = wake_leases
@@ -99,22 +80,18 @@ class JobDriver:
         """Unfinished jobs of a newer data version (why, by id): not run, and never written,
         so the newer Dexlab that wrote them resumes them."""
         self.lock = threading.RLock()
-        self._outgoing: list[tuple[str, bytes]] = []
+        self.publisher = Publisher(session, keys, cfg.progress_s)
         self._inbox: deque[TrialOutcome] = deque()
         self._cond = threading.Condition()
         self._dropped = 0
         self.warn = Throttle(log)
         """What it logs per batch, step or retry, once per key and interval with a count."""
         self._stop = threading.Event()
+        self.outbox = Outbox(session, keys, db, self.warn, self._stop, cfg.store_timeout_s,
+                             cfg.retry_s, lambda: tuple(self.refused), self._finish_soon)
         self._threads = [threading.Thread(target=self._run, name="job-driver", daemon=True),
-                         threading.Thread(target=self._outbox_loop, name="job-outbox",
-                                          daemon=True)]
-        self._dead_since: dict[str, float] = {}
-        self.alive: set[str] = set()
-        self.departed: dict[str, float] = {}
-        """Workers whose token went and has not come back (when), leased nothing; kept
-        `DEPARTED_S`."""
-        self._stored = threading.Event()  # new primitives are committed to the outbox
+                         self.outbox.thread]
+        self.workers = Liveness(cfg.worker_grace_s)
         self._finish_due = False  # a job may be finished (its learner done, its outbox empty)
         self._retry: set[str] = set()  # jobs reloaded after a failed commit, to pump again
         self._retry_at = 0.0
@@ -132,7 +109,7 @@ class JobDriver:
 
     def stop(self) -> None:
         self._stop.set()
-        self._stored.set()
+        self.outbox.wake()
         with self._cond:
             self._cond.notify_all()
         for t in self._threads:
@@ -200,7 +177,7 @@ class JobDriver:
             def insert(c: Any) -> None:
                 self.db.insert_job(c, job_id, spec.kind, spec.name, spec.model_dump(mode="json"),
                                    JobState.RUNNING)
-                self._event(job, "submitted", JobState.RUNNING, message=spec.kind)
+                self.publisher.event(job, "submitted", JobState.RUNNING, message=spec.kind)
 
             failure = self._commit({job_id: []}, first=insert)
             if failure is not None:
@@ -279,7 +256,7 @@ class JobDriver:
         trials (learners are pure and seeded) and a result for a trial it does not know is
         dropped; only results told in a committed transaction ever count.
         """
-        mark, granted = len(self._outgoing), self.sched.take_granted()
+        mark, granted = self.publisher.mark(), self.sched.take_granted()
         try:
             with self.db.transaction() as c:
                 if first is not None:
@@ -313,7 +290,7 @@ class JobDriver:
         self.warn.error("a transaction failed; its jobs are reloaded from their last commit",
                         f"; the last of jobs {', '.join(job_ids)[:400] or '-'} "
                         f"({type(exc).__name__}: {exc}), retried in {self.cfg.retry_s:.1f} s")
-        del self._outgoing[mark:]
+        self.publisher.forget(mark)
         self.sched.regrant(granted)
         self._retry_at = time.time() + self.cfg.retry_s
         for job_id in job_ids:
@@ -380,22 +357,13 @@ class JobDriver:
                            groups={a.key: a.group for a in asks if a.group is not None})
             self.wake_leases()
             self.db.insert_trials(c, rows)
-            self._outgoing.append((self.keys.trial_requests(job.row_id), (
-                f'{{"job_id":{json.dumps(job.row_id)},"trials":[{",".join(issued)}]}}'
-            ).encode()))
+            self.publisher.trials(job.row_id, issued)
         for prim in primitives:
-            record = Primitive(
-                id=prim.id or f"{job.row_id}.{prim.key}", table=prim.table, quality=prim.quality,
-                provenance=Provenance(job_id=job.row_id, job_kind=job.spec.kind,
-                                      settings=job.spec.model_dump(mode="json"),
-                                      created_at=time.time()),
-                data=prim.data)
-            self.db.add_outbox(c, record.id, job.row_id, record.model_dump_json())
-            self.db.after_commit(self._stored.set)
-            self._event(job, "primitive", JobState.RUNNING, progress,
-                        message=record.id, data={"primitive_id": record.id})
+            primitive_id = self.outbox.add(c, job.row_id, job.spec, prim)
+            self.publisher.event(job, "primitive", JobState.RUNNING, progress,
+                                 message=primitive_id, data={"primitive_id": primitive_id})
         stalled = not done and not asks and self.sched.open_trials(job.row_id) == 0
-        self._event(job, "progress", JobState.RUNNING, progress)
+        self.publisher.event(job, "progress", JobState.RUNNING, progress)
         fields: dict[str, Any] = dict(checkpoint=self._checkpoint(c, job),
                                       checkpoint_version=CHECKPOINT_VERSION,
                                       progress=progress.model_dump(),
@@ -441,8 +409,8 @@ class JobDriver:
             final = final.model_copy(update={"total": min(final.total, final.done)})
             fields["progress"] = final.model_dump()
         kind = {JobState.DONE: "done", JobState.FAILED: "failed"}.get(state, "cancelled")
-        mark = len(self._outgoing)
-        self._event(job, kind, state, final, message=message)
+        mark = self.publisher.mark()
+        self.publisher.event(job, kind, state, final, message=message)
         if c is not None:
             self.db.update_job(c, job.row_id, **fields)
             return None
@@ -454,72 +422,23 @@ class JobDriver:
             return f"{type(exc).__name__}: {exc}"
         return None
 
-    def _event(self, job: ActiveJob, kind: str, state: JobState,
-               progress: Progress | None = None, message: str = "",
-               data: dict[str, Any] | None = None) -> None:
-        """Publish one of the job's events with the next change; a progress event less than
-        `progress_s` after the last is held instead (its seq is skipped if a later one
-        replaces it), so a job of fast trials does not flood its subscribers."""
-        job.event_seq += 1
-        event = JobEvent(job_id=job.row_id, seq=job.event_seq, type=kind, state=state,
-                         progress=progress or Progress(), message=message, time=time.time(),
-                         data=data)
-        now = time.monotonic()
-        if kind == "progress" and now - job.progress_at < self.cfg.progress_s:
-            job.held_event = event
-            return
-        if kind == "progress":  # it replaces the one held
-            job.held_event, job.progress_at = None, now
-        else:  # a held progress goes before the event that follows it
-            self._release(job, now)
-        self._outgoing.append((self.keys.job_events(job.row_id), encode(event)))
-
-    def _release(self, job: ActiveJob, now: float) -> None:
-        """Publish the job's held progress event with the next change, if it has one."""
-        if job.held_event is not None:
-            self._outgoing.append((self.keys.job_events(job.row_id), encode(job.held_event)))
-            job.held_event, job.progress_at = None, now
-
     def _flush(self) -> None:
         """Serve parked workers again (results just counted lowered what they hold, so their
         fair share may have room now), then publish what the last change produced."""
         self.wake_leases()
-        out, self._outgoing = self._outgoing, []
-        for key, body in out:
-            self.session.put(key, body)
-
-    # workers ----------------------------------------------------------------------------
-    def worker_changed(self, worker_id: str, alive: bool) -> None:
-        """A worker's liveliness token appeared or went (its leases go after a grace period:
-        a router restart drops every token for a moment)."""
-        with self._cond:
-            if alive:
-                self.alive.add(worker_id)
-                self._dead_since.pop(worker_id, None)
-                self.departed.pop(worker_id, None)
-            else:
-                self.alive.discard(worker_id)
-                self._dead_since[worker_id] = self.departed[worker_id] = time.time()
+        self.publisher.publish()
 
     # background -------------------------------------------------------------------------
     def _tick(self, now: float) -> None:
         """Publish held progress events that are due, re-issue expired and dead workers'
         leases, fail trials out of attempts, finish jobs whose primitives are all stored, and
         record leases granted while idle."""
-        with self._cond:
-            gone = [w for w, t in self._dead_since.items() if now - t >= self.cfg.worker_grace_s]
-            for w in gone:
-                del self._dead_since[w]
-            for w in [w for w, t in self.departed.items() if now - t >= DEPARTED_S]:
-                del self.departed[w]
+        gone = self.workers.gone(now)
         lost = self.sched.expire(now)
         for w in gone:
             lost += self.sched.release_worker(w)
         with self.lock:
-            clock = time.monotonic()
-            for job in self.active.values():
-                if job.held_event is not None and clock - job.progress_at >= self.cfg.progress_s:
-                    self._release(job, clock)
+            self.publisher.release_due(self.active.values(), time.monotonic())
             if now < self._retry_at:  # the database refused a write a moment ago
                 self._flush()  # (lost leases are queued again; attempts are checked later)
                 return
@@ -550,33 +469,8 @@ class JobDriver:
                               failure or "done")
             self._flush()
 
-    def _outbox_loop(self) -> None:
-        """Write learned primitives to the store as soon as they are committed, up to 50 a
-        request (`store/put_many`, one transaction there); keep them in the outbox until
-        acknowledged, then have the driver finish the jobs they completed."""
-        while not self._stop.is_set():
-            self._stored.wait(timeout=1.0)
-            self._stored.clear()
-            rows = self.db.outbox(limit=50, skip=tuple(self.refused))
-            if not rows:
-                continue
-            batch = PutManyQuery(primitives=[Primitive.model_validate_json(p) for _, _, p in rows])
-            try:
-                request(self.session, self.keys.store("put_many"), batch, PutManyReply,
-                        timeout=self.cfg.store_timeout_s)
-            except DexlabError as exc:
-                self.warn.warn("store put of primitives failed; will retry",
-                               f"; the last of {len(rows)}: {exc}")
-                self._stop.wait(1.0)
-                self._stored.set()
-                continue
-            try:
-                for primitive_id, _job_id, _payload in rows:
-                    self.db.remove_outbox(primitive_id)
-            except sqlite3.Error as exc:  # stored twice later is harmless: puts are by id
-                self.warn.error("could not clear the outbox; will retry", f": {exc}")
-                self._stop.wait(self.cfg.retry_s)
-            self._stored.set()  # there may be more
-            with self._cond:
-                self._finish_due = True
-                self._cond.notify()
+    def _finish_soon(self) -> None:
+        """Primitives were stored: have the driver thread finish the jobs they completed."""
+        with self._cond:
+            self._finish_due = True
+            self._cond.notify()

@@ -53,8 +53,9 @@ class Orchestrator:
         self.shard = config.shard
         self.db = JobDB(config.data_dir / config.shard.db_name)
         self.sched = Scheduler()
-        self.desk = LeaseDesk(self.sched, lambda: len(self.driver.alive),
-                              config.max_parked_leases, lambda w: w in self.driver.departed)
+        self.desk = LeaseDesk(self.sched, lambda: len(self.driver.workers.alive),
+                              config.max_parked_leases,
+                              lambda w: w in self.driver.workers.departed)
         self.driver = JobDriver(session, self.keys, self.db, self.sched, self.desk.wake,
                                 config.driver)
         self.api = JobsApi(session, self.keys, self.driver, self.shard,
@@ -120,7 +121,7 @@ class Orchestrator:
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         worker, alive = Keys.last(str(sample.key_expr)), sample.kind == zenoh.SampleKind.PUT
-        self.driver.worker_changed(worker, alive)
+        self.driver.workers.changed(worker, alive)
         if not alive:
             self.desk.forget(worker)
 

@@ -7,86 +7,19 @@ spring stiffness in N/m (the paper's own units were uncalibrated; docs/facts.md)
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
 from typing import Literal
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from schemas.base import Finite, JobSpecBase, TrialRequestBase, TrialResultBase, Wire
 from schemas.es import ObjectSpec
+from schemas.motion_checks import check_poses, poses_problem, times_problem
 
 Vec3 = tuple[Finite, Finite, Finite]
 Pose9 = list[Finite]
 
 MEDIUM_PRISM = ObjectSpec(shape="box", size_mm=(44.0, 150.0, 34.0), mass_g=100.0, name="medium")
 """The paper's demonstration object (section IV-A); the grasped faces are normal to x."""
-
-
-def _check_poses(poses: list[list[float]], field: str) -> None:
-    for i, pose in enumerate(poses):
-        if len(pose) != 9:
-            raise ValueError(f"{field}[{i}]: a pose is 9 numbers (position, x axis, y axis)")
-
-
-MAX_DEMO_S = 60.0
-"""The longest demonstration a job takes (s)."""
-
-MAX_SPAN_M = 0.3
-"""No in-hand motion takes the object this far from its first pose (m): a path that does was
-given in millimetres."""
-
-MAX_SPEED_M_S = 3.0
-"""No fingertip grasp moves an object this fast (m/s): a path that does is in millimetres."""
-
-AXIS_TOLERANCE = 0.01
-"""How far the rotation axes of a given pose may be from unit length and orthogonal."""
-
-MM_HINT = "looks like millimetres; Dexlab wants metres"
-
-
-def times_problem(times: Sequence[float]) -> tuple[int, str] | None:
-    """The first row (from 0) whose time does not increase, or the last one of a demonstration
-    longer than MAX_DEMO_S, with what is wrong; None when the times are fine."""
-    for i in range(1, len(times)):
-        if not times[i] > times[i - 1]:
-            return i, (f"time {times[i]:g} s does not come after the previous row's "
-                       f"{times[i - 1]:g} s (times must increase)")
-    if times and times[-1] - times[0] > MAX_DEMO_S:
-        return len(times) - 1, (f"the demonstration lasts {times[-1] - times[0]:g} s, at most "
-                                f"{MAX_DEMO_S:g} s (milliseconds? Dexlab wants seconds)")
-    return None
-
-
-def poses_problem(poses: Sequence[Sequence[float]],
-                  times: Sequence[float] | None = None) -> tuple[int, str] | None:
-    """The first implausible pose (row from 0) and what is wrong with it: not 9 numbers,
-    rotation axes not unit and orthogonal, or a path in millimetres (it strays more than
-    MAX_SPAN_M from the first pose, or moves faster than MAX_SPEED_M_S between rows at
-    `times`); None when every pose is plausible."""
-    start = poses[0][:3] if poses else ()
-    for i, pose in enumerate(poses):
-        if len(pose) != 9:
-            return i, f"{len(pose)} numbers; a pose is 9 (position, x axis, y axis)"
-        ax, ay = pose[3:6], pose[6:9]
-        nx, ny = math.hypot(*ax), math.hypot(*ay)
-        dot = sum(a * b for a, b in zip(ax, ay, strict=True))
-        if max(abs(nx - 1.0), abs(ny - 1.0), abs(dot)) > AXIS_TOLERANCE:
-            return i, (f"the rotation axes are not unit length and orthogonal (|x| = {nx:.4g}, "
-                       f"|y| = {ny:.4g}, x.y = {dot:.3g}): give the rotation matrix's first two "
-                       f"columns")
-        span = math.dist(pose[:3], start)
-        if span > MAX_SPAN_M:
-            return i, (f"the position is {span:.3g} m from the first pose's, more than an "
-                       f"in-hand motion's {MAX_SPAN_M:g} m: {MM_HINT}")
-    if times is not None and len(times) == len(poses):
-        for i in range(1, len(poses)):
-            dt = times[i] - times[i - 1]
-            speed = math.dist(poses[i][:3], poses[i - 1][:3]) / dt if dt > 0 else 0.0
-            if speed > MAX_SPEED_M_S:
-                return i, (f"the position moves at {speed:.3g} m/s from the previous row, "
-                           f"faster than a grasp can ({MAX_SPEED_M_S:g} m/s): {MM_HINT}")
-    return None
 
 
 class DmpGrasp(Wire):
@@ -269,8 +202,8 @@ class DmpExecRequest(TrialRequestBase):
             raise ValueError("times_s: times must increase")
         if self.times_s[-1] - self.times_s[0] > 60:
             raise ValueError("times_s: a reproduction lasts at most 60 s")
-        _check_poses(self.trajectory, "trajectory")
-        _check_poses([self.goal], "goal")
+        check_poses(self.trajectory, "trajectory")
+        check_poses([self.goal], "goal")
         return self
 
 
@@ -428,7 +361,7 @@ class DmpRolloutQuery(Wire):
 
     @model_validator(mode="after")
     def _poses(self) -> DmpRolloutQuery:
-        _check_poses([p for p in (self.start, self.goal) if p is not None], "start/goal")
+        check_poses([p for p in (self.start, self.goal) if p is not None], "start/goal")
         return self
 
 

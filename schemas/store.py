@@ -11,13 +11,8 @@ from schemas.base import Wire
 from schemas.codec import MAX_PAYLOAD_BYTES
 from schemas.dmp import DmpPrimitiveData, DmpRolloutAnswer, DmpRolloutQuery
 from schemas.errors import NEWER_DATA, Error
-from schemas.es import (
-    EsCombineAnswer,
-    EsCombineQuery,
-    EsLookupAnswer,
-    EsLookupQuery,
-    EsPrimitiveData,
-)
+from schemas.es import EsPrimitiveData
+from schemas.es_lookup import EsCombineAnswer, EsCombineQuery, EsLookupAnswer, EsLookupQuery
 from schemas.novelty import (
     PushPrimitiveData,
     PushPrimitivesAnswer,

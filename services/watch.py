@@ -26,7 +26,9 @@ from schemas.errors import Error, ErrorCode
 from schemas.jobs import JobStatus
 from schemas.keys import Keys
 from services import foxglove_frames as fx
-from services.recorder import BATCHES, CHANNELS, TOPICS, WITHOUT_RECORDING
+from services.foxglove_channels import Message
+from services.recorder_encoding import TOPICS, WITHOUT_RECORDING
+from services.recorder_ingest import BATCHES, CHANNELS
 
 log = logging.getLogger(__name__)
 
@@ -121,7 +123,7 @@ class Watch:
                 self._log(topic, t, outcome.model_dump_json(exclude=WITHOUT_RECORDING).encode())
                 shown += out
         for out in shown:
-            if isinstance(out, fx.Message):
+            if isinstance(out, Message):
                 self._log(out.topic, out.log_time, out.data)
         self.server.broadcast_time(self.view.clock_ns)
 

@@ -75,7 +75,7 @@ def som_14x14(tmp_path_factory: pytest.TempPathFactory):
     race, decides who calibrates)."""
     import fcntl
 
-    from orchestrator.learners.novelty import SomCalibrateLearner
+    from orchestrator.learners.som_calibrate import SomCalibrateLearner
     from orchestrator.local import run_local
     from schemas.novelty import PushWorld, SomCalibrateJob, SomData
     from schemas.store import Primitive, Provenance

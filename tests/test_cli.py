@@ -233,3 +233,20 @@ def test_bench_dispatch_reports_what_one_orchestrator_feeds():
     assert summary["es_trial_ms"] > 0 and summary["orchestrator_cpu_ms_per_trial"] > 0
     assert summary["feed_ratio"] == summary["es_trial_ms"] / summary[
         "orchestrator_cpu_ms_per_trial"]
+
+
+def test_check_runs_a_kinds_contract_and_names_an_unknown_kind():
+    """`dexlab check` runs the contract tests' checks on one kind: a line per check, exit 0."""
+    learner = dexlab("check", "learner", "null")
+    assert learner.returncode == 0, learner.stdout + learner.stderr
+    assert learner.stdout.splitlines() == [
+        "ok   null: registered", "ok   null: speaks the contract",
+        "ok   null: the same seed asks the same, another seed not"]
+    executor = dexlab("check", "executor", "null")
+    assert executor.returncode == 0, executor.stdout + executor.stderr
+    assert executor.stdout.splitlines() == [
+        "ok   null: registered", "ok   null: pure and speaks the contract",
+        "ok   null: another seed gives another result"]
+    unknown = dexlab("check", "executor", "nul")
+    assert unknown.returncode == 2 and unknown.stdout == ""
+    assert unknown.stderr.splitlines() == ["dexlab: nul: unknown trial kind; did you mean null?"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from dexlab.demo import GOALS, PROTOTYPES, run
-from services.recorder import summarize
+from services.recorder_files import summarize
 from tests.conftest import free_port
 
 

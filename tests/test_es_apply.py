@@ -26,9 +26,7 @@ from orchestrator.learners.es_apply import EsApplyLearner
 from schemas.errors import ErrorCode
 from schemas.es import (
     EsApplyJob,
-    EsApplyResult,
     EsGoal,
-    EsLookupQuery,
     EsPrimitiveData,
     EsPrimitiveJob,
     EsScene,
@@ -37,6 +35,7 @@ from schemas.es import (
     ObjectSpec,
     OptimizerSpec,
 )
+from schemas.es_lookup import EsApplyResult, EsLookupQuery
 from schemas.jobs import JobStatus
 from schemas.store import Primitive, Provenance
 from services.stack import Stack
@@ -287,14 +286,15 @@ def test_the_readme_apply_command_runs_as_written(stack: Stack, learned: JobStat
 def test_the_readme_table_command_is_a_valid_spec() -> None:
     """The README's es_table line parses into the table the apply command reads (the test
     learns a smaller one: that line's 200-generation budget takes minutes)."""
-    from dexlab.cli import _spec_doc, parser
+    from dexlab.cli import parser
+    from dexlab.commands.specs import spec_doc
     from schemas.jobs import JOB_SPEC
 
     section = (ROOT / "README.md").read_text().split("## Applying a table to a new object")[1]
     lines = section.split("```sh\n")[1].split("```")[0].replace("\\\n", " ").splitlines()
     (block,) = [line for line in lines if line.startswith("dexlab submit es_table")]
     args = parser().parse_args(shlex.split(block)[1:])
-    spec = JOB_SPEC.validate_python(_spec_doc(args))
+    spec = JOB_SPEC.validate_python(spec_doc(args))
     assert isinstance(spec, EsTableJob) and spec.table == TABLE
     assert [o.size_mm for o in spec.objects] == [o.size_mm for o in PROTOTYPES]
     assert [g.pose for g in spec.goals] == [g.pose for g in GOALS]

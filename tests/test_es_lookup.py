@@ -11,7 +11,8 @@ import pytest
 from methods.errors import LookupFailed
 from methods.es.lookup import combine_commands, interpolate
 from schemas.errors import ErrorCode
-from schemas.es import EsLookupQuery, EsPrimitiveData, ObjectSpec
+from schemas.es import EsPrimitiveData, ObjectSpec
+from schemas.es_lookup import EsLookupQuery
 from schemas.store import Primitive, Provenance
 from services.store.db import PrimitiveDB
 from services.store.lookups import LOOKUPS

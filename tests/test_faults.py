@@ -17,11 +17,12 @@ import pytest
 from bus import request
 from client import Client, DexlabError
 from schemas.codec import decode
-from schemas.es import EsLookupQuery, EsTableJob
+from schemas.es import EsTableJob
+from schemas.es_lookup import EsLookupQuery
 from schemas.jobs import JobState, JobStatus
 from schemas.store import Primitive, PutReply
 from schemas.trials import TrialOutcome, TrialOutcomes
-from services.recorder import summarize
+from services.recorder_files import summarize
 from tests.test_jobs_bus import assert_counted_once, small_table, trial_rows
 from tests.test_store import es_primitive as _es_primitive
 

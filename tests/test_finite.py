@@ -22,7 +22,8 @@ from bus import request
 from client import Client, DexlabError
 from schemas.codec import WireError, decode
 from schemas.errors import ErrorCode
-from schemas.es import EsLookupQuery, EsTrialResult
+from schemas.es import EsTrialResult
+from schemas.es_lookup import EsLookupQuery
 from schemas.null import NullJob
 from schemas.store import Primitive, PutManyQuery
 from schemas.trials import LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes

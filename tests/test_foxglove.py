@@ -33,8 +33,10 @@ from schemas.jobs import JobState
 from schemas.novelty import NoveltyExploreJob, NoveltyPushRequest, PushWorld, SomCalibrateJob
 from schemas.recording import RecordRequest
 from schemas.trials import IssuedTrial, TrialOutcome, TrialOutcomes
-from services.foxglove_frames import TOPICS, JobView, SceneLibrary
-from services.recorder import segments, summarize_job
+from services.foxglove_channels import TOPICS
+from services.foxglove_frames import JobView, SceneLibrary
+from services.recorder_files import summarize_job
+from services.segments import segments
 from services.stack import Stack
 from tests.conftest import free_port
 from workers.executors.dmp import DmpDemoExecutor

@@ -21,7 +21,8 @@ from bus import request
 from client import Client, DexlabError
 from schemas.codec import MAX_PAYLOAD_BYTES, WireError, decode
 from schemas.errors import Error, ErrorCode
-from schemas.es import EsLookupQuery, EsPrimitiveJob, EsTableJob, EsTrialResult
+from schemas.es import EsPrimitiveJob, EsTableJob, EsTrialResult
+from schemas.es_lookup import EsLookupQuery
 from schemas.jobs import JobsQuery
 from schemas.store import GetQuery, ListQuery, Primitive, PutReply
 from schemas.trials import LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes

@@ -15,9 +15,11 @@ import pytest
 
 from client import Client, DexlabError
 from schemas.errors import ErrorCode
-from schemas.es import EsCombineQuery, EsGoal, EsPrimitiveJob, EsTableJob, ObjectSpec, OptimizerSpec
+from schemas.es import EsGoal, EsPrimitiveJob, EsTableJob, ObjectSpec, OptimizerSpec
+from schemas.es_lookup import EsCombineQuery
 from schemas.jobs import JobState
-from services.recorder import segments, summarize_job
+from services.recorder_files import summarize_job
+from services.segments import segments
 
 
 def small_primitive(generations: int = 4, **kw) -> EsPrimitiveJob:

@@ -171,7 +171,7 @@ def test_a_recording_says_its_version_and_a_newer_one_is_refused(tmp_path: Path)
     from mcap.writer import Writer
 
     from schemas.versions import RECORDING_VERSION
-    from services.recorder import summarize
+    from services.recorder_files import summarize
 
     def write(path: Path, meta: dict[str, str]) -> Path:
         with path.open("wb") as f:

@@ -18,7 +18,7 @@ from client import Client, DexlabError
 from methods.novelty.faces import approach_clear, blocked_faces
 from methods.novelty.rules import resting_pose
 from methods.shapes.identity import match_shape, outline_signature
-from orchestrator.learners.novelty import SomCalibrateLearner
+from orchestrator.learners.som_calibrate import SomCalibrateLearner
 from orchestrator.local import run_local
 from scenes import push_world
 from scenes.convex_parts import convex_parts, is_convex, triangulate

@@ -16,11 +16,9 @@ from methods.novelty.memory import known_entries
 from methods.novelty.rules import INITIAL_FACE_NOVELTY, looks_down, outward_normals
 from methods.shapes.stored import push_primitive_ids
 from orchestrator.learners.base import MemoryLearner, NewPrimitive
-from orchestrator.learners.novelty import (
-    NoveltyExploreLearner,
-    face_reachability,
-    primitive_tails,
-)
+from orchestrator.learners.novelty import NoveltyExploreLearner
+from orchestrator.learners.novelty_reach import face_reachability
+from orchestrator.learners.novelty_shapes import primitive_tails
 from orchestrator.local import run_local
 from schemas.jobs import JobState
 from schemas.novelty import (

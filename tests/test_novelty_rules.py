@@ -26,10 +26,8 @@ from methods.novelty.rules import (
 )
 from methods.novelty.sequencer import plan_push, wrap
 from orchestrator.learners.base import NewPrimitive
-from orchestrator.learners.novelty import (
-    NoveltyExploreLearner,
-    twins_skipped,
-)
+from orchestrator.learners.novelty import NoveltyExploreLearner
+from orchestrator.learners.novelty_shapes import twins_skipped
 from orchestrator.local import run_local
 from schemas.novelty import (
     SHAPES,

@@ -28,9 +28,10 @@ import pytest
 from client import Client, DexlabError
 from dexlab.cli import main
 from schemas import params
-from schemas.es import EsApplyResult, EsCombineAnswer, EsLookupAnswer, EsPrimitiveJob
+from schemas.es import EsPrimitiveJob
+from schemas.es_lookup import EsApplyResult, EsCombineAnswer, EsLookupAnswer
 from schemas.jobs import JobSpec
-from services.recorder import wait_recorded
+from services.recorder_files import wait_recorded
 from tests.conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[1]

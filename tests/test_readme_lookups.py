@@ -12,18 +12,19 @@ import re
 import shlex
 from pathlib import Path
 
-from dexlab.cli import _spec_doc, parser
+from dexlab.cli import parser
+from dexlab.commands.specs import spec_doc
 from methods.es.lookup import interpolate
 from schemas.es import (
     EsApplyJob,
     EsGoal,
-    EsLookupAnswer,
     EsPrimitiveData,
     EsScene,
     EsTableJob,
     HandSpec,
     ObjectSpec,
 )
+from schemas.es_lookup import EsLookupAnswer
 from schemas.jobs import JOB_SPEC, JobSpec
 from workers.grasp import grasp
 
@@ -37,7 +38,7 @@ def readme_submits(kind: str) -> list[JobSpec]:
         for line in block.replace("\\\n", " ").splitlines():
             if line.startswith(f"dexlab submit {kind} "):
                 args = parser().parse_args(shlex.split(line, comments=True)[1:])
-                specs.append(JOB_SPEC.validate_python(_spec_doc(args)))
+                specs.append(JOB_SPEC.validate_python(spec_doc(args)))
     return specs
 
 

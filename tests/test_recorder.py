@@ -24,7 +24,9 @@ from schemas.codec import encode
 from schemas.jobs import JobEvent, JobState
 from schemas.keys import Keys
 from schemas.null import NullJob
-from services.recorder import Limits, Recorder, segments, summarize_job
+from services.recorder import Limits, Recorder
+from services.recorder_files import summarize_job
+from services.segments import segments
 
 KEYS = Keys("dexlab/rec")
 REAL = "j-real0000001"

@@ -22,8 +22,10 @@ from client import Client
 from schemas.codec import encode
 from schemas.jobs import JobState
 from schemas.null import NullJob
-from services.recorder import Limits, Recorder, segments, summarize, summarize_job
+from services.recorder import Limits, Recorder
+from services.recorder_files import summarize, summarize_job
 from services.router import open_router
+from services.segments import segments
 from tests.test_faults import until
 from tests.test_jobs_bus import trial_rows
 from tests.test_recorder import KEYS, REAL, put, recorded, send_event

@@ -17,7 +17,9 @@ from schemas.codec import decode, encode
 from schemas.jobs import JobState
 from schemas.null import NullJob, NullTrialResult
 from schemas.trials import TrialOutcome, TrialOutcomes
-from services.recorder import Limits, Recorder, segments, summarize_job, wait_recorded
+from services.recorder import Limits, Recorder
+from services.recorder_files import summarize_job, wait_recorded
+from services.segments import segments
 from tests.test_jobs_bus import trial_rows
 from tests.test_recorder import KEYS, REAL, put, recorded, wait_until
 from workers.spool import Redelivery, Spool

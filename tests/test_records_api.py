@@ -29,7 +29,9 @@ from schemas.records import CHUNK_BYTES, RecordChunk, RecordRead, RecordsList, R
 from services.dashboard.app import create_app
 from services.dashboard.board import Board
 from services.dashboard.feed import Feed
-from services.recorder import Recorder, segments, wait_recorded
+from services.recorder import Recorder
+from services.recorder_files import wait_recorded
+from services.segments import segments
 from services.stack import Stack
 from tests.conftest import free_port
 from tests.test_dashboard import get, wait_until

@@ -26,10 +26,7 @@ from scenes.hands import HANDS, vf_of
 from scenes.utah_hand import default_vf_map
 from schemas.es import (
     HAND_DEFAULTS,
-    EsApplyResult,
     EsGoal,
-    EsLookupAnswer,
-    EsLookupQuery,
     EsPrimitiveData,
     EsPrimitiveJob,
     EsScene,
@@ -39,6 +36,7 @@ from schemas.es import (
     ObjectSpec,
     OptimizerSpec,
 )
+from schemas.es_lookup import EsApplyResult, EsLookupAnswer, EsLookupQuery
 from schemas.store import Primitive, Provenance
 from services.stack import Stack
 from tests.conftest import free_port

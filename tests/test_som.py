@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from methods.novelty.som import som_map, train_som
-from orchestrator.learners.novelty import SomCalibrateLearner
+from orchestrator.learners.som_calibrate import SomCalibrateLearner
 from orchestrator.local import run_local
 from schemas.novelty import PushWorld, SomBabbleRequest, SomCalibrateJob, SomData
 from workers.executors.novelty import SomBabbleExecutor

@@ -19,7 +19,8 @@ from client import Client
 from methods.errors import LookupFailed
 from methods.es.lookup import interpolate, no_entries
 from schemas.errors import Error, ErrorCode
-from schemas.es import EsLookupAnswer, EsLookupQuery, EsPrimitiveData, ObjectSpec
+from schemas.es import EsPrimitiveData, ObjectSpec
+from schemas.es_lookup import EsLookupAnswer, EsLookupQuery
 from schemas.novelty import ShapeData
 from schemas.store import Primitive, Provenance
 from services.security import access_control

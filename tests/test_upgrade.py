@@ -18,10 +18,11 @@ from client import Client, DexlabError
 from orchestrator.jobdb import JobDB
 from schemas.dmp import DmpRolloutQuery
 from schemas.errors import ErrorCode
-from schemas.es import EsLookupQuery
+from schemas.es_lookup import EsLookupQuery
 from schemas.null import NullJob
 from schemas.versions import CHECKPOINT_VERSION, PRIMITIVE_VERSION
-from services.recorder import segments, summarize_job
+from services.recorder_files import summarize_job
+from services.segments import segments
 from tests.test_faults import until
 from tests.test_store import es_primitive
 

@@ -32,14 +32,10 @@ from tqdm import tqdm
 
 from methods.novelty.rules import outward_normals, resting_pose
 from methods.novelty.sequencer import plan_push, wrap
-from orchestrator.learners.novelty import (
-    NoveltyExploreLearner,
-    SomCalibrateLearner,
-    curl_for,
-    push_primitive_data,
-    twins_skipped,
-    with_mirrors,
-)
+from orchestrator.learners.novelty import NoveltyExploreLearner
+from orchestrator.learners.novelty_reach import curl_for
+from orchestrator.learners.novelty_shapes import push_primitive_data, twins_skipped, with_mirrors
+from orchestrator.learners.som_calibrate import SomCalibrateLearner
 from orchestrator.local import run_local
 from scenes.push_world import PARK_POSE, centred_polygon
 from schemas.novelty import (

@@ -36,7 +36,8 @@ from methods.es.lookup import (
     pair_weights,
     reach,
 )
-from schemas.es import EsLookupAnswer, EsPrimitiveData, HandSpec
+from schemas.es import EsPrimitiveData, HandSpec
+from schemas.es_lookup import EsLookupAnswer
 from schemas.store import Primitive
 
 Goal = tuple[float, ...]

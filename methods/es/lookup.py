@@ -44,7 +44,8 @@ import numpy as np
 
 from methods.errors import LookupFailed
 from schemas.errors import ErrorCode
-from schemas.es import EsLookupAnswer, EsNeighbour, EsPrimitiveData, HandSpec
+from schemas.es import EsPrimitiveData, HandSpec
+from schemas.es_lookup import EsLookupAnswer, EsNeighbour
 
 
 def combine_commands(commands: Sequence[Sequence[float]], scales: Sequence[float]) -> list[float]:

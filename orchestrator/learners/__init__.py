@@ -13,7 +13,7 @@ LEARNERS: LazyRegistry[type[Learner]] = LazyRegistry({
     "dmp_demonstrate": "orchestrator.learners.dmp:DmpDemonstrateLearner",
     "dmp_reproduce": "orchestrator.learners.dmp:DmpReproduceLearner",
     "dmp_refine": "orchestrator.learners.dmp_refine:DmpRefineLearner",
-    "som_calibrate": "orchestrator.learners.novelty:SomCalibrateLearner",
+    "som_calibrate": "orchestrator.learners.som_calibrate:SomCalibrateLearner",
     "novelty_explore": "orchestrator.learners.novelty:NoveltyExploreLearner",
     "null": "orchestrator.learners.null:NullLearner",
 })

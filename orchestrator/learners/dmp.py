@@ -23,7 +23,6 @@ from methods.dmp import (
 )
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from schemas.dmp import (
-    MAX_DEMO_S,
     DmpConditions,
     DmpDemonstrateJob,
     DmpDemoRequest,
@@ -34,6 +33,7 @@ from schemas.dmp import (
     DmpReproduceJob,
 )
 from schemas.jobs import JobSpec, Progress
+from schemas.motion_checks import MAX_DEMO_S
 from schemas.store import Primitive
 from schemas.trials import TrialResult
 

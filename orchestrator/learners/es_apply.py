@@ -23,16 +23,9 @@ from methods.es.index import EsTableIndex
 from methods.es.quality import DROP_PENALTY, pose_errors, quality
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
 from orchestrator.learners.dmp import trial_seed
-from orchestrator.learners.es import command_dim
-from schemas.es import (
-    EsApplyJob,
-    EsApplyResult,
-    EsLookupAnswer,
-    EsPrimitiveData,
-    EsTrialRequest,
-    EsTrialResult,
-    OptimizerSpec,
-)
+from orchestrator.learners.es_engine import command_dim
+from schemas.es import EsApplyJob, EsPrimitiveData, EsTrialRequest, EsTrialResult, OptimizerSpec
+from schemas.es_lookup import EsApplyResult, EsLookupAnswer
 from schemas.jobs import JobSpec, Progress
 from schemas.store import Primitive
 from schemas.trials import TrialResult

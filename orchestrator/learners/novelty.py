@@ -1,19 +1,18 @@
-"""Learners of the novelty method (paper 002): SOM calibration and novelty-driven exploration.
+"""The novelty-driven exploration learner (paper 002, sections 2.3-2.4).
 
-`SomCalibrateLearner` babbles the finger, trains the Kohonen map and measures it (section 2.1).
 `NoveltyExploreLearner` runs Figure 4's loop one push at a time, each push chained from the
-previous one's true end state, until bored of every object (sections 2.3-2.4).
+previous one's true end state, until bored of every object. The SOM it moves the finger with
+comes from orchestrator/learners/som_calibrate.py.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from methods.es.optim.base import rng_from_state, rng_state
-from methods.novelty.faces import approach_clear, blocked_faces
+from methods.novelty.faces import blocked_faces
 from methods.novelty.memory import known_entries
 from methods.novelty.rules import (
     INITIAL_FACE_NOVELTY,
@@ -23,18 +22,27 @@ from methods.novelty.rules import (
     choose_face,
     half_perimeter,
     looks_down,
-    mirror_primitive,
     mirror_twins,
     normalised_displacement,
-    object_novelty,
     outward_normals,
     polygon_centroid,
     record_movement,
     resting_pose,
     update_face_novelty,
 )
-from methods.novelty.som import nearest_px, som_map, train_som
 from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
+from orchestrator.learners.novelty_reach import approach_reachable, curl_for, face_reachability
+from orchestrator.learners.novelty_shapes import (
+    explorable_novelty,
+    explored_novelty,
+    met_shapes,
+    primitive_tails,
+    push_counts,
+    push_primitive_data,
+    shape_data,
+    twins_skipped,
+    with_mirrors,
+)
 from schemas.jobs import JobSpec, Progress
 from schemas.novelty import (
     MAX_KNOWN_SHAPES,
@@ -44,239 +52,15 @@ from schemas.novelty import (
     NoveltyPushResult,
     ObjectPose,
     Observation,
-    PushPrimitiveData,
-    PushWorld,
-    ShapeData,
-    SomBabbleRequest,
-    SomBabbleResult,
-    SomCalibrateJob,
     SomData,
-    SomMap,
-    UnpushedFace,
 )
 from schemas.store import Primitive
 from schemas.trials import TrialResult
 
 MAX_FAILURES = 10
 """Failed trials in a row after which the current object is given up."""
-MAX_BABBLE_ROUNDS = 3
-"""Babbling is asked again (for the poses whose LED was out of view) at most this often."""
 RATIO_DRAWS = 8
 """Random target ratios tried for one push before settling for an unreachable one."""
-
-
-def _stats(errors: list[float]) -> tuple[float | None, float | None]:
-    if not errors:
-        return None, None
-    return float(np.median(errors)), float(np.percentile(errors, 90))
-
-
-class SomCalibrateLearner:
-    """Motor babbling -> Kohonen map -> positioning test, for `som_calibrate` jobs (section 2.1).
-
-    Babbling draws the knuckle angle at random and one flexion angle shared by the middle and
-    distal joints (a tendon-coupled finger): with three free hinges a tip point has a continuum
-    of joint solutions, and a map node averaging several of them is none of them. Each flexion
-    sign gets its own map (curl +1 pushes rightwards, -1 leftwards). The test moves the tip to
-    held-out babbled points through each map and, as a baseline, to the nearest babbled sample.
-    """
-
-    def __init__(self, spec: SomCalibrateJob, state: dict[str, Any] | None = None) -> None:
-        self.spec = spec
-        if state is None:
-            state = {"rng": rng_state(np.random.default_rng(spec.seed)), "phase": "babble",
-                     "asked": False, "pending": [], "samples": [], "maps": [], "tests": {},
-                     "errors": {}, "mm_per_px": None, "emitted": False, "failures": 0,
-                     "rounds": 0}
-        self.s = state
-        self.rng = rng_from_state(state["rng"])
-
-    def _keep_rng(self) -> None:
-        self.s["rng"] = rng_state(self.rng)
-
-    def ask(self) -> list[Ask]:
-        """All babbling batches at once, then all positioning tests at once."""
-        s, spec = self.s, self.spec
-        if s["asked"] or s["phase"] == "done":
-            return []
-        asks: list[Ask] = []
-        if s["phase"] == "babble":
-            s["rounds"] += 1
-            n = spec.samples - len(s["samples"])
-            q1 = self.rng.uniform(*np.radians(spec.base_range_deg), n)
-            flex = self.rng.uniform(-math.radians(spec.flex_deg), math.radians(spec.flex_deg), n)
-            poses = [(float(a), float(f), float(f)) for a, f in zip(q1, flex, strict=True)]
-            for i in range(0, n, spec.batch):
-                key = f"babble-{len(s['samples'])}-{i}"
-                asks.append(Ask(key, SomBabbleRequest(world=spec.world,
-                                                      joints=poses[i:i + spec.batch])))
-        else:
-            for key, test in s["tests"].items():
-                if test["mode"] == "som":
-                    req = SomBabbleRequest(world=spec.world, targets_px=test["targets"],
-                                           som=SomMap(**s["maps"][test["map"]]))
-                else:
-                    req = SomBabbleRequest(world=spec.world, joints=test["joints"])
-                asks.append(Ask(key, req))
-        s["pending"] = [a.key for a in asks]
-        s["asked"] = True
-        self._keep_rng()
-        return asks
-
-    def tell(self, key: str, result: TrialResult | None, error: str | None = None) -> None:
-        """Collect babbled samples or test errors; a failed batch is asked again."""
-        s = self.s
-        if key not in s["pending"]:
-            return
-        s["pending"].remove(key)
-        if not isinstance(result, SomBabbleResult):
-            s["failures"] += 1
-        elif s["phase"] == "babble":
-            s["mm_per_px"] = result.mm_per_px
-            s["samples"] += [[list(tip), list(q)] for tip, q in
-                             zip(result.tip_px, result.joints, strict=True) if tip is not None]
-        else:
-            test = s["tests"][key]
-            s["errors"][key] = [float(math.hypot(seen[0] - t[0], seen[1] - t[1]))
-                                for seen, t in zip(result.tip_px, test["targets"], strict=True)
-                                if seen is not None]
-        if s["pending"]:
-            return
-        s["asked"] = False
-        if s["phase"] == "babble":
-            if (len(s["samples"]) < self.spec.rows * self.spec.cols // 2
-                    and s["rounds"] < MAX_BABBLE_ROUNDS):
-                return
-            self._train()
-        elif s["phase"] == "test":
-            if len(s["errors"]) < len(s["tests"]):
-                return
-            s["phase"] = "done"
-
-    def _train(self) -> None:
-        """One map per flexion sign, trained on all but the held-out test points."""
-        s, spec = self.s, self.spec
-        samples = s["samples"]
-        for curl in (1, -1):
-            own = [x for x in samples if (x[1][1] >= 0) == (curl == 1)]
-            if len(own) < 8:
-                continue
-            order = self.rng.permutation(len(own))
-            n_test = min(spec.test_points // 2, len(own) // 4)
-            test = [own[i] for i in order[:n_test]]
-            train = [own[i] for i in order[n_test:]]
-            px = np.array([x[0] for x in train])
-            q = np.array([x[1] for x in train])
-            w_px, w_q = train_som(px, q, spec.rows, spec.cols, spec.epochs, self.rng)
-            m = som_map(w_px, w_q, spec.rows, spec.cols)
-            m.curl = curl
-            s["maps"].append(m.model_dump(mode="json"))
-            if test:
-                targets = [x[0] for x in test]
-                nearest = [train[int(np.argmin(np.hypot(*(px - t).T)))][1] for t in targets]
-                i = len(s["maps"]) - 1
-                s["tests"][f"test-som-{curl}"] = {"mode": "som", "map": i, "targets": targets}
-                s["tests"][f"test-nearest-{curl}"] = {"mode": "nearest", "map": i,
-                                                      "targets": targets, "joints": nearest}
-        s["phase"] = "test" if s["tests"] else "done"
-        self._keep_rng()
-
-    @property
-    def done(self) -> bool:
-        """Maps trained and measured."""
-        return self.s["phase"] == "done"
-
-    def progress(self) -> Progress:
-        """Babbled samples seen so far, and the phase."""
-        s = self.s
-        return Progress(done=len(s["samples"]), total=self.spec.samples, unit="samples seen",
-                        message=f"phase {s['phase']}")
-
-    def _errors(self, mode: str) -> list[float]:
-        """Every test error (px) of the "som" or "nearest" tests."""
-        s = self.s
-        return [e for k, errs in s["errors"].items() if s["tests"][k]["mode"] == mode
-                for e in errs]
-
-    def som_data(self) -> SomData:
-        """The trained maps with their measured positioning error."""
-        med, p90 = _stats(self._errors("som"))
-        base, _ = _stats(self._errors("nearest"))
-        mmpx = self.s["mm_per_px"] or 0.0
-        return SomData(world=self.spec.world, maps=[SomMap(**m) for m in self.s["maps"]],
-                       samples_seen=len(self.s["samples"]), error_px_median=med,
-                       error_px_p90=p90, error_mm_median=None if med is None else med * mmpx,
-                       nearest_sample_px_median=base)
-
-    def take_primitives(self) -> list[NewPrimitive]:
-        """The "som" primitive, once, when done."""
-        if not self.done or self.s["emitted"] or not self.s["maps"]:
-            return []
-        self.s["emitted"] = True
-        data = self.som_data()
-        return [NewPrimitive(key="som", table=self.spec.table, quality=data.error_px_median,
-                             data=data)]
-
-    def result(self) -> dict[str, Any]:
-        """Samples seen and positioning errors (px and mm)."""
-        d = self.som_data() if self.s["maps"] else None
-        return {"samples_seen": len(self.s["samples"]), "maps": len(self.s["maps"]),
-                "failed_trials": self.s["failures"],
-                **({} if d is None else d.model_dump(include={
-                    "error_px_median", "error_px_p90", "error_mm_median",
-                    "nearest_sample_px_median"}))}
-
-    def state(self) -> dict[str, Any]:
-        """Samples, maps, tests and the RNG, as JSON."""
-        self._keep_rng()
-        return self.s
-
-    @classmethod
-    def required_primitives(cls, spec: JobSpec) -> list[str]:
-        """Calibration needs no stored primitive."""
-        return []
-
-    @classmethod
-    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomCalibrateLearner:
-        """A fresh learner for a `som_calibrate` job."""
-        return cls(expect_spec(spec, SomCalibrateJob, cls))
-
-    @classmethod
-    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> SomCalibrateLearner:
-        """The learner a checkpoint described."""
-        return cls(expect_spec(spec, SomCalibrateJob, cls), state)
-
-
-def approach_reachable(obs: Observation, som: SomData, world: PushWorld, face: int,
-                       ratios: np.ndarray) -> np.ndarray:
-    """Whether the map reaches the approach point off face `face` at each ratio and the tip's
-    way in from there clears the rest of the outline (methods/novelty/faces.py: inside
-    a concave outline's notch). Faces that look down (lying on the mat) are never reachable.
-    """
-    px = np.asarray(obs.vertices_px)
-    mm = np.asarray(obs.vertices_mm)
-    n = outward_normals(mm)[face]
-    if looks_down(n):
-        return np.zeros(len(ratios), dtype=bool)
-    scale = float(np.mean(np.hypot(*(np.roll(px, -1, 0) - px).T)) /
-                  max(np.mean(np.hypot(*(np.roll(mm, -1, 0) - mm).T)), 1e-9))
-    a, b = px[face], px[(face + 1) % len(px)]
-    points = a + np.outer(ratios, b - a) + np.array([n[0], -n[1]]) * world.approach_mm * scale
-    m = som.map_for(curl_for(n))
-    return (nearest_px(m, points) <= m.reach_px) & approach_clear(
-        mm, face, ratios, world.approach_mm, world.tip_radius_mm)
-
-
-def face_reachability(obs: Observation, som: SomData, world: PushWorld) -> list[bool]:
-    """Which faces the finger can start a push on (section 4: others are ignored for now):
-    those with the approach point off their middle within the map's reach."""
-    return [bool(approach_reachable(obs, som, world, j, np.array([0.5]))[0])
-            for j in range(len(obs.vertices_px))]
-
-
-def curl_for(normal: np.ndarray) -> int:
-    """The flexion sign for pushing a face with this outward normal: toward +x curls +1."""
-    return 1 if normal[0] <= 1e-9 else -1
 
 
 class NoveltyExploreLearner:
@@ -683,79 +467,3 @@ class NoveltyExploreLearner:
         """Resume; the SOM travels in the checkpoint so no store read is needed."""
         return cls(spec, SomData(**state["som"]), {k: v for k, v in state.items()
                                                     if k != "som"})
-
-
-def push_counts(log: list[dict[str, Any]], obj: int | None = None) -> dict[str, int]:
-    """The pushes logged (of object `obj`, or all): all of them, those that moved the object
-    (the paper's trials, Table 3's target points) and those that moved nothing (still trials of
-    Figure 3, which lower the face's novelty toward boredom)."""
-    rows = [r for r in log if obj is None or r["object"] == obj]
-    moved = sum(1 for r in rows if r["moved"])
-    return {"pushes": len(rows), "pushes_moved": moved, "pushes_still": len(rows) - moved}
-
-
-def twins_skipped(entry: dict[str, Any]) -> set[int]:
-    """Faces left alone because their mirror twin is the one being explored (section 4)."""
-    pushed = set(entry["pushed"])
-    return {j for j, k in enumerate(entry["twins"]) if k != j and k in pushed and j not in pushed}
-
-
-def explorable_novelty(entry: dict[str, Any]) -> list[float]:
-    """The novelty of the faces the learner explores: all but the skipped mirror twins and the
-    faces a concave outline's notch hides from the tip at every point (`blocked`)."""
-    skipped = twins_skipped(entry) | set(entry.get("blocked", []))
-    return [f for j, f in enumerate(entry["face_novelty"]) if j not in skipped]
-
-
-def explored_novelty(entry: dict[str, Any]) -> float:
-    """Eq. 2 over the explored faces: with symmetry, a twin left at 0.5 does not keep the
-    object interesting (an octagon explores 5 of its 8 faces)."""
-    return object_novelty(explorable_novelty(entry))
-
-
-def met_shapes(s: dict[str, Any]) -> list[dict[str, Any]]:
-    """The shapes of the memory this run has seen (those it only knew from the store are not
-    rewritten)."""
-    return [e for e in s["shapes"] if e["met"]]
-
-
-def primitive_tails(entry: dict[str, Any]) -> list[str]:
-    """The key tails of `with_mirrors(entry)`, in its order: `.p{i}` for the i-th learned
-    primitive, `.m{i}` for its mirror image, so a tail stays the same as the shape grows."""
-    skipped = twins_skipped(entry)
-    learned = entry["primitives"]
-    return ([f".p{i}" for i in range(len(learned))]
-            + [f".m{i}" for i, p in enumerate(learned) if entry["twins"][p["face"]] in skipped])
-
-
-def with_mirrors(entry: dict[str, Any]) -> list[dict[str, Any]]:
-    """A shape's learned primitives, then each one mirrored onto its twin face where the twin
-    was skipped (the store and the sequencer get both directions of every push)."""
-    learned = [PushPrimitive(**p) for p in entry["primitives"]]
-    twins, skipped = entry["twins"], twins_skipped(entry)
-    mirrored = [mirror_primitive(p, twins[p.face]) for p in learned if twins[p.face] in skipped]
-    return [p.to_dict() for p in learned + mirrored]
-
-
-def shape_data(entry: dict[str, Any], primitive_keys: list[str]) -> ShapeData:
-    """The store form of a shape of the memory."""
-    return ShapeData(key=entry["key"], name=entry["name"],
-                     vertices_px=[tuple(v) for v in entry["vertices_px"]], hu=entry["hu"],
-                     face_novelty=entry["face_novelty"],
-                     object_novelty=explored_novelty(entry),
-                     primitive_keys=primitive_keys, trials=entry["trials"], bored=entry["bored"],
-                     pushed_faces=sorted(entry["pushed"]),
-                     unpushed_faces=None if entry["unpushed"] is None else
-                     [UnpushedFace(**u) for u in entry["unpushed"]])
-
-
-def push_primitive_data(shape_key: str, p: dict[str, Any]) -> PushPrimitiveData:
-    """The store form of a push primitive, with the median move it made (robust to the odd
-    push merged into it that also tipped the object)."""
-    shift = np.median(np.asarray(p["shifts_mm"], dtype=float), axis=0)
-    return PushPrimitiveData(shape_key=shape_key, face=p["face"],
-                             displacement=tuple(p["displacement"]),
-                             target_points=p["target_points"], origin=ObjectPose(**p["origin"]),
-                             shift_mm=(float(shift[0]), float(shift[1])),
-                             rotation_deg=float(np.median(p["rotations_deg"])),
-                             mirrored=bool(p.get("mirrored", False)))

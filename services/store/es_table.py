@@ -6,13 +6,8 @@ from __future__ import annotations
 from methods.errors import LookupFailed
 from methods.es.lookup import combine_commands
 from schemas.errors import ErrorCode
-from schemas.es import (
-    EsCombineAnswer,
-    EsCombineQuery,
-    EsLookupAnswer,
-    EsLookupQuery,
-    EsPrimitiveData,
-)
+from schemas.es import EsPrimitiveData
+from schemas.es_lookup import EsCombineAnswer, EsCombineQuery, EsLookupAnswer, EsLookupQuery
 from services.store.reader import PrimitiveReader
 
 

@@ -100,3 +100,35 @@ def as_loss(value: float) -> float:
     """A told loss as a float, NaN and failures mapped to ``+inf`` (never selected)."""
     v = float(value)
     return v if np.isfinite(v) else float("inf")
+
+
+class ParentES:
+    """What the parent-keeping strategies share (section 2.2's modified ES and the (1+1)-ES):
+    one parent x with its loss, a generation count against a budget, and the stop reached."""
+
+    x: np.ndarray
+    parent_loss: float | None
+    max_generations: int
+    _generation: int
+    _stop: dict[str, float]
+
+    @property
+    def generation(self) -> int:
+        """Generations told so far."""
+        return self._generation
+
+    def stop(self) -> dict[str, float]:
+        """``{"target": loss}`` or ``{"max_generations": g}`` once done, else empty."""
+        return dict(self._stop)
+
+    def recommend(self) -> np.ndarray:
+        """The parent x (the paper's answer)."""
+        return self.x.copy()
+
+    def remeasure(self, loss: float) -> None:
+        """The parent's loss measured again (an unconfirmed target) replaces the lucky value it
+        was kept on, so a mutant has to beat the re-measurement; the target stop is cleared,
+        the budget still holds."""
+        self.parent_loss = as_loss(loss)
+        self._stop = ({"max_generations": float(self._generation)}
+                      if self._generation >= self.max_generations else {})

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from methods.es.optim.base import as_loss, bounded_step, rng_from_state, rng_state
+from methods.es.optim.base import ParentES, as_loss, bounded_step, rng_from_state, rng_state
 
 SUCCESS_RATE = 0.2
 """Rechenberg's 1/5: grow a step length when more than this fraction of tries succeeded."""
@@ -30,7 +30,7 @@ SCHEDULES = ("every_generation", "every_window")
 """When the 1/5 rule changes sigma and lambda (the module docstring says how)."""
 
 
-class ModifiedES:
+class ModifiedES(ParentES):
     """Section 2.2's (1+2)-ES with parent re-execution; minimises the loss ``-f`` (eq. 1).
 
     Stops once the re-executed parent's loss reaches ``target`` (its command has then been
@@ -70,11 +70,6 @@ class ModifiedES:
         self.extrapolation_successes: list[bool] = []
         self._generation = 0
         self._stop: dict[str, float] = {}
-
-    @property
-    def generation(self) -> int:
-        """Generations told so far."""
-        return self._generation
 
     @property
     def best_loss(self) -> float:
@@ -117,20 +112,7 @@ class ModifiedES:
         if self._generation >= self.max_generations:
             self._stop = {"max_generations": float(self._generation)}
 
-    def stop(self) -> dict[str, float]:
-        """``{"target": loss}`` or ``{"max_generations": g}`` once done, else empty."""
-        return dict(self._stop)
 
-    def recommend(self) -> np.ndarray:
-        """The parent x (the paper's answer)."""
-        return self.x.copy()
-
-    def remeasure(self, loss: float) -> None:
-        """The parent's loss measured again (an unconfirmed target): it stands until the next
-        generation re-executes the parent; the target stop is cleared, the budget still holds."""
-        self.parent_loss = as_loss(loss)
-        self._stop = ({"max_generations": float(self._generation)}
-                      if self._generation >= self.max_generations else {})
 
     def _record(self, history: list[bool], success: bool) -> None:
         history.append(bool(success))

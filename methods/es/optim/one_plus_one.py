@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from methods.es.optim.base import as_loss, bounded_step, rng_from_state, rng_state
+from methods.es.optim.base import ParentES, as_loss, bounded_step, rng_from_state, rng_state
 from methods.es.optim.modified_es import SUCCESS_RATE
 
 
-class OnePlusOneES:
+class OnePlusOneES(ParentES):
     """(1+1)-ES: mutate x' = x + r(0, sigma), keep the better; sigma by the windowed 1/5 rule.
 
     The first generation evaluates the start x0 together with the first mutant (two
@@ -41,11 +41,6 @@ class OnePlusOneES:
         self.successes: list[bool] = []
         self._generation = 0
         self._stop: dict[str, float] = {}
-
-    @property
-    def generation(self) -> int:
-        """Generations told so far."""
-        return self._generation
 
     @property
     def best_loss(self) -> float:
@@ -79,20 +74,7 @@ class OnePlusOneES:
         elif self._generation >= self.max_generations:
             self._stop = {"max_generations": float(self._generation)}
 
-    def stop(self) -> dict[str, float]:
-        """``{"target": loss}`` or ``{"max_generations": g}`` once done, else empty."""
-        return dict(self._stop)
 
-    def recommend(self) -> np.ndarray:
-        """The parent x."""
-        return self.x.copy()
-
-    def remeasure(self, loss: float) -> None:
-        """The parent's loss measured again (an unconfirmed target) replaces the lucky value it
-        was kept on, so a mutant now has to beat the re-measurement; the budget still holds."""
-        self.parent_loss = as_loss(loss)
-        self._stop = ({"max_generations": float(self._generation)}
-                      if self._generation >= self.max_generations else {})
 
     def state(self) -> dict[str, Any]:
         """Parent, step size, success window, counters and RNG, as JSON."""

@@ -1,0 +1,1 @@
+"""The `dexlab` subcommands, one module per group, each adding its parsers and handlers."""

@@ -1,0 +1,76 @@
+"""`dexlab demo`, `bench` and `reproduce`: runs that write their report into a fresh
+`runs/<time>/` directory (or, for bench, print it)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from dexlab.commands.common import dashboard_listen
+
+
+def run_dir(base: Path) -> Path:
+    """A fresh `runs/<time>/` directory."""
+    out = base / datetime.now().strftime("%Y%m%d-%H%M%S")
+    n = 1
+    while out.exists():
+        n += 1
+        out = base / f"{datetime.now().strftime('%Y%m%d-%H%M%S')}-{n}"
+    out.mkdir(parents=True)
+    return out
+
+
+def cmd_demo(args: argparse.Namespace) -> None:
+    from dexlab.demo import run
+
+    out = run_dir(args.out)
+    report = run(out, workers=args.workers or os.cpu_count() or 1, port=args.port,
+                 dashboard=dashboard_listen(args.dashboard))
+    print(f"report: {report}")
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    from dexlab.bench import dispatch
+
+    dispatch([int(n) for n in args.workers.split(",")], args.trials, args.shards, args.port,
+             args.json)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> None:
+    import importlib
+
+    module = importlib.import_module(f"dexlab.reproduce.{args.paper}")
+    out = run_dir(args.out)
+    started = time.monotonic()
+    report = module.run(out, quick=args.quick)
+    print(f"report: {report}  ({time.monotonic() - started:.0f} s)")
+
+
+def add_parsers(sub: Any) -> None:
+    """`demo`, `bench` and `reproduce`."""
+    p = sub.add_parser("demo", help="learn a small ES table on the embedded stack, end to end")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--out", type=Path, default=Path("runs"))
+    p.add_argument("--port", type=int, default=7447)
+    p.add_argument("--dashboard", default=None, metavar="HOST:PORT|off",
+                   help="where the web dashboard serves its page while the demo runs (default "
+                        "127.0.0.1:8080, or a free port if that one is taken)")
+    p.set_defaults(fn=cmd_demo)
+    p = sub.add_parser("bench", help="measure the platform (dispatch: what one orchestrator feeds)")
+    p.add_argument("what", choices=["dispatch"])
+    p.add_argument("--workers", default="1,2,4,8", help="null worker counts, comma-separated")
+    p.add_argument("--trials", type=int, default=20000, help="counted trials per run")
+    p.add_argument("--shards", type=int, default=1, help="orchestrator shards")
+    p.add_argument("--port", type=int, default=0,
+                   help="first router port of the runs' stacks (default: free ports)")
+    p.add_argument("--json", action="store_true", help="end with one JSON line of the summary")
+    p.set_defaults(fn=cmd_bench)
+    p = sub.add_parser("reproduce", help="reproduce a paper's experiments in simulation")
+    p.add_argument("paper", choices=["fuentes", "solak", "novelty"])
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (minutes)")
+    p.add_argument("--out", type=Path, default=Path("runs"))
+    p.set_defaults(fn=cmd_reproduce)
