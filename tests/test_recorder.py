@@ -10,6 +10,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
@@ -217,39 +218,49 @@ def test_an_idle_file_is_finished_and_the_next_message_starts_a_segment(recordin
                                                 "/job/events": 1}
 
 
+class _Counted:
+    """A file opened for writing, passed through, whose close is counted."""
+
+    def __init__(self, f: Any, counter: _OpenRecords) -> None:
+        self._f, self._counter = f, counter
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._counter.closed()
+        self._f.close()
+
+
 class _OpenRecords:
-    """Samples how many MCAP files this process has open for writing (from /proc/self/fd and
-    fdinfo: the test's own readers do not count) until stopped."""
+    """Counts exactly how many MCAP files in `directory` this process has open for writing at
+    once: `Path.open` for writing there returns the file wrapped so that its close is counted
+    too (the recorder runs in the test's process)."""
 
-    def __init__(self, directory: Path) -> None:
-        self.directory = str(directory)
-        self.most = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+    def __init__(self, directory: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.now = self.most = 0
+        self._lock = threading.Lock()
+        real = Path.open
 
-    def _run(self) -> None:
-        while not self._stop.wait(0.005):
-            n = 0
-            for fd in os.listdir("/proc/self/fd"):
-                try:
-                    target = os.readlink(f"/proc/self/fd/{fd}")
-                    if not (target.startswith(self.directory) and target.endswith(".mcap")):
-                        continue
-                    info = Path(f"/proc/self/fdinfo/{fd}").read_text()
-                except OSError:
-                    continue
-                flags = int(info.split("flags:", 1)[1].split()[0], 8)
-                n += bool(flags & (os.O_WRONLY | os.O_RDWR))
-            self.most = max(self.most, n)
+        def counted(path: Path, mode: str = "r", *args: Any, **kwargs: Any) -> Any:
+            f = real(path, mode, *args, **kwargs)
+            if "w" not in mode or path.suffix != ".mcap" or path.parent != directory:
+                return f
+            with self._lock:
+                self.now += 1
+                self.most = max(self.most, self.now)
+            return _Counted(f, self)
 
-    def stop(self) -> int:
-        self._stop.set()
-        self._thread.join()
-        return self.most
+        monkeypatch.setattr(Path, "open", counted)
+
+    def closed(self) -> None:
+        with self._lock:
+            self.now -= 1
 
 
-def test_three_real_jobs_through_two_open_files_record_every_trial_and_event(stack_factory):
+def test_three_real_jobs_through_two_open_files_record_every_trial_and_event(stack_factory,
+                                                                          monkeypatch):
     st = stack_factory(workers=2, start=False)  # everything but the recorder, which runs here
     st.data_dir.mkdir(parents=True, exist_ok=True)
     st.start_router()
@@ -266,7 +277,7 @@ def test_three_real_jobs_through_two_open_files_record_every_trial_and_event(sta
         watch = session.declare_subscriber(st.keys.all_job_events, lambda s: seen.setdefault(
             str(s.key_expr).split("/")[-2], set()).add(json.loads(s.payload.to_bytes())["seq"]))
         time.sleep(0.3)
-        fds = _OpenRecords(records)
+        fds = _OpenRecords(records, monkeypatch)
         try:
             jobs = [dx.submit(NullJob(trials=200, width=8, sleep_s=0.002, name=f"n{i}"))
                     for i in range(3)]
@@ -275,14 +286,11 @@ def test_three_real_jobs_through_two_open_files_record_every_trial_and_event(sta
                                    and summarize_job(segments(j.id, records))["final_state"]
                                    == "done" for j in jobs), "every job's record ended", 60)
         finally:
-            most = fds.stop()
             watch.undeclare()
             rec.stop()
     assert all(s.state == JobState.DONE and s.trials_done == 200 for s in statuses)
-    # A scan of /proc/self/fd is not atomic: a file closed and the next segment opened while it
-    # runs can both be seen, so the scan may see one more than were ever open together.
-    assert rec.peak_open_files <= 2 and most <= 3
-    assert rec.open_files == 0
+    assert fds.most == rec.peak_open_files <= 2  # three jobs at once through two open files
+    assert fds.now == rec.open_files == 0
     assert rec.stats.malformed == 0 and rec.stats.queue_full == 0
     for job in jobs:
         messages = recorded(segments(job.id, records))

@@ -7,7 +7,7 @@ code runs in a unit test, in a local loop (`orchestrator.local`) and in the serv
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol, TypeVar, runtime_checkable
+from typing import Any, ClassVar, Protocol, Self, TypeVar, runtime_checkable
 
 from schemas.jobs import JobSpec, Progress
 from schemas.store import Primitive, PrimitiveData
@@ -22,6 +22,32 @@ def expect_spec(spec: JobSpec, kind: type[S], learner: type) -> S:
         wanted = kind.model_fields["kind"].default  # type: ignore[attr-defined]
         raise ValueError(f"{learner.__name__} runs {wanted} jobs, not {spec.kind}")
     return spec
+
+
+class SpecLearner:
+    """The defaults learners share: `job`, the job kind a learner runs; `needs`, the spec field
+    naming the one stored primitive it needs (none by default); and `create`/`from_state` for
+    a learner built from its spec alone, as `cls(spec)` and `cls(spec, state)`."""
+
+    job: ClassVar[type]
+    needs: ClassVar[str | None] = None
+
+    @classmethod
+    def required_primitives(cls, spec: JobSpec) -> list[str]:
+        """The id the spec's `needs` field holds, or none."""
+        if cls.needs is None:
+            return []
+        return [getattr(expect_spec(spec, cls.job, cls), cls.needs)]
+
+    @classmethod
+    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> Self:
+        """A fresh learner for `spec`."""
+        return cls(expect_spec(spec, cls.job, cls))  # type: ignore[call-arg]
+
+    @classmethod
+    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> Self:
+        """The learner a checkpoint described."""
+        return cls(expect_spec(spec, cls.job, cls), state)  # type: ignore[call-arg]
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from methods.dmp import (
     pose_error,
     pose_rollout,
 )
-from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
+from orchestrator.learners.base import Ask, NewPrimitive, SpecLearner, expect_spec
 from schemas.dmp import (
     DmpConditions,
     DmpDemonstrateJob,
@@ -87,10 +87,12 @@ def fit_primitive(spec: DmpDemonstrateJob, demo: DmpDemoResult,
                             demo_failure=failure)
 
 
-class DmpDemonstrateLearner:
+class DmpDemonstrateLearner(SpecLearner):
     """Asks one dmp_demo trial, fits the DMP and emits it (with its demonstration); a
     demonstration that lost its grasp ends the job failed (`failure`), its DMP stored marked
     failed only with the spec's keep_failed."""
+
+    job = DmpDemonstrateJob
 
     def __init__(self, spec: DmpDemonstrateJob, state: dict[str, Any] | None = None) -> None:
         self.spec = spec
@@ -177,18 +179,6 @@ class DmpDemonstrateLearner:
                 "emitted": self.emitted, "demo_stable": self.demo_stable,
                 "task_goal": self.task_goal}
 
-    @classmethod
-    def required_primitives(cls, spec: JobSpec) -> list[str]:
-        return []
-
-    @classmethod
-    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> DmpDemonstrateLearner:
-        return cls(expect_spec(spec, DmpDemonstrateJob, cls))
-
-    @classmethod
-    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> DmpDemonstrateLearner:
-        return cls(expect_spec(spec, DmpDemonstrateJob, cls), state)
-
 
 def task_text(task: dict[str, Any]) -> str:
     """A DMP job's task error in a line, as `dexlab jobs` and the dashboard show it."""
@@ -274,8 +264,11 @@ def aim_of(spec: DmpConditions, data: DmpPrimitiveData) -> list[float] | None:
     return None if np.allclose(aim, task, rtol=0.0, atol=1e-12) else aim.tolist()
 
 
-class DmpReproduceLearner:
+class DmpReproduceLearner(SpecLearner):
     """Asks one dmp_exec trial per repetition of a stored DMP's reproduction; reports them."""
+
+    job = DmpReproduceJob
+    needs = "dmp_id"
 
     def __init__(self, spec: DmpReproduceJob, plan: dict[str, Any],
                  state: dict[str, Any] | None = None, aim: list[float] | None = None) -> None:
@@ -348,10 +341,6 @@ class DmpReproduceLearner:
     def state(self) -> dict[str, Any]:
         return {"plan": self.plan, "attempts": self.attempts, "pending": self.pending,
                 "results": self.results, "errors": self.errors, "aim": self.aim}
-
-    @classmethod
-    def required_primitives(cls, spec: JobSpec) -> list[str]:
-        return [expect_spec(spec, DmpReproduceJob, cls).dmp_id]
 
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> DmpReproduceLearner:

@@ -23,7 +23,7 @@ from methods.dmp import KulviciusDmp, dmp_of, pose_rollout
 from methods.dmp.correction import Correction, corrected, correction_size, decode
 from methods.es.optim import CmaES, ModifiedES, restore
 from methods.es.optim.base import Optimizer
-from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
+from orchestrator.learners.base import Ask, NewPrimitive, SpecLearner, expect_spec
 from orchestrator.learners.dmp import (
     MAX_ATTEMPTS,
     duration_of,
@@ -70,8 +70,11 @@ def _lower(value: float | None, than: float | None) -> float | None:
     return 1.0 - value / than
 
 
-class DmpRefineLearner:
+class DmpRefineLearner(SpecLearner):
     """Refines a stored DMP for one reproduction; emits the refined DMP with its record."""
+
+    job = DmpRefineJob
+    needs = "dmp_id"
 
     def __init__(self, spec: DmpRefineJob, parent: DmpPrimitiveData, table: str,
                  state: dict[str, Any] | None = None) -> None:
@@ -317,10 +320,6 @@ class DmpRefineLearner:
                 "finals": self.finals, "chosen": self.chosen, "failure": self.failure,
                 "emitted": self.emitted, "told": self.told, "table": self.table,
                 "parent": self.parent.model_dump(mode="json")}
-
-    @classmethod
-    def required_primitives(cls, spec: JobSpec) -> list[str]:
-        return [expect_spec(spec, DmpRefineJob, cls).dmp_id]
 
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> DmpRefineLearner:

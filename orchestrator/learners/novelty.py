@@ -30,7 +30,7 @@ from methods.novelty.rules import (
     resting_pose,
     update_face_novelty,
 )
-from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
+from orchestrator.learners.base import Ask, NewPrimitive, SpecLearner, expect_spec
 from orchestrator.learners.novelty_reach import approach_reachable, curl_for, face_reachability
 from orchestrator.learners.novelty_shapes import (
     explorable_novelty,
@@ -63,7 +63,7 @@ RATIO_DRAWS = 8
 """Random target ratios tried for one push before settling for an unreachable one."""
 
 
-class NoveltyExploreLearner:
+class NoveltyExploreLearner(SpecLearner):
     """Figure 4's primitive generation: choose the most novel reachable face, push it at a random
     point, evaluate (Figure 3), merge or add a primitive, until bored; then the next object.
 
@@ -80,6 +80,9 @@ class NoveltyExploreLearner:
     extended, and its stored shape is rewritten in place. Boredom is eq. 2 under the
     threshold with no reachable face left untried (`_bored_of`).
     """
+
+    job = NoveltyExploreJob
+    needs = "som_id"  # the SOM that moves the finger
 
     def __init__(self, spec: NoveltyExploreJob, som: SomData,
                  state: dict[str, Any] | None = None,
@@ -419,11 +422,6 @@ class NoveltyExploreLearner:
         """The learner's state with the SOM it was given, so a resume needs no store read."""
         self._keep_rng()
         return {**self.s, "som": self.som.model_dump(mode="json")}
-
-    @classmethod
-    def required_primitives(cls, spec: JobSpec) -> list[str]:
-        """The SOM that moves the finger."""
-        return [expect_spec(spec, NoveltyExploreJob, cls).som_id]
 
     @classmethod
     def _som(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomData:

@@ -10,15 +10,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
-from schemas.jobs import JobSpec, Progress
+from orchestrator.learners.base import Ask, NewPrimitive, SpecLearner
+from schemas.jobs import Progress
 from schemas.null import NullJob, NullTrialRequest
-from schemas.store import Primitive
 from schemas.trials import TrialResult
 
 
-class NullLearner:
+class NullLearner(SpecLearner):
     """Counts outcomes; keeps `width` trials in flight."""
+
+    job = NullJob
 
     def __init__(self, spec: NullJob, state: dict[str, Any] | None = None) -> None:
         self.spec = spec
@@ -74,15 +75,3 @@ class NullLearner:
     def state(self) -> dict[str, Any]:
         return {"asked": self.asked, "told": self.told, "failed": self.failed,
                 "outstanding": sorted(self.outstanding)}
-
-    @classmethod
-    def required_primitives(cls, spec: JobSpec) -> list[str]:
-        return []
-
-    @classmethod
-    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> NullLearner:
-        return cls(expect_spec(spec, NullJob, cls))
-
-    @classmethod
-    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> NullLearner:
-        return cls(expect_spec(spec, NullJob, cls), state)

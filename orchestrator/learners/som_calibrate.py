@@ -9,10 +9,9 @@ import numpy as np
 
 from methods.es.optim.base import rng_from_state, rng_state
 from methods.novelty.som import som_map, train_som
-from orchestrator.learners.base import Ask, NewPrimitive, expect_spec
-from schemas.jobs import JobSpec, Progress
+from orchestrator.learners.base import Ask, NewPrimitive, SpecLearner
+from schemas.jobs import Progress
 from schemas.novelty import SomBabbleRequest, SomBabbleResult, SomCalibrateJob, SomData, SomMap
-from schemas.store import Primitive
 from schemas.trials import TrialResult
 
 MAX_BABBLE_ROUNDS = 3
@@ -24,7 +23,7 @@ def _stats(errors: list[float]) -> tuple[float | None, float | None]:
     return float(np.median(errors)), float(np.percentile(errors, 90))
 
 
-class SomCalibrateLearner:
+class SomCalibrateLearner(SpecLearner):
     """Motor babbling -> Kohonen map -> positioning test, for `som_calibrate` jobs (section 2.1).
 
     Babbling draws the knuckle angle at random and one flexion angle shared by the middle and
@@ -33,6 +32,8 @@ class SomCalibrateLearner:
     sign gets its own map (curl +1 pushes rightwards, -1 leftwards). The test moves the tip to
     held-out babbled points through each map and, as a baseline, to the nearest babbled sample.
     """
+
+    job = SomCalibrateJob
 
     def __init__(self, spec: SomCalibrateJob, state: dict[str, Any] | None = None) -> None:
         self.spec = spec
@@ -183,18 +184,3 @@ class SomCalibrateLearner:
         """Samples, maps, tests and the RNG, as JSON."""
         self._keep_rng()
         return self.s
-
-    @classmethod
-    def required_primitives(cls, spec: JobSpec) -> list[str]:
-        """Calibration needs no stored primitive."""
-        return []
-
-    @classmethod
-    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomCalibrateLearner:
-        """A fresh learner for a `som_calibrate` job."""
-        return cls(expect_spec(spec, SomCalibrateJob, cls))
-
-    @classmethod
-    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> SomCalibrateLearner:
-        """The learner a checkpoint described."""
-        return cls(expect_spec(spec, SomCalibrateJob, cls), state)
