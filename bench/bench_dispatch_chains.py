@@ -21,8 +21,8 @@ import time
 from pathlib import Path
 
 from client import Client
+from dexlab.stack import Stack
 from schemas.null import NullJob
-from services.stack import Stack
 
 
 def over_ideal(workers: int, chains: int, size: int, trials: int, sleep_s: float,

@@ -76,8 +76,8 @@ def run(workers: int, seconds: float, port: int) -> dict[str, float]:
     """Counted trials/s and orchestrator CPU per trial of a 8 x 8 es_table, `workers`
     stand-ins."""
     from client import Client
+    from dexlab.stack import Stack
     from schemas.es import EsGoal, EsTableJob, ObjectSpec, OptimizerSpec
-    from services.stack import Stack
 
     endpoint = f"tcp/127.0.0.1:{port}"
     with tempfile.TemporaryDirectory() as d, Stack(Path(d), endpoint, workers=0,

@@ -23,9 +23,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from client import Client
 from dexlab.demo import GOALS, PROTOTYPES
+from dexlab.stack import Stack
 from schemas.es import EsTableJob, OptimizerSpec
 from schemas.jobs import JobState
-from services.stack import Stack
 
 
 def demo_table(generations: int) -> EsTableJob:

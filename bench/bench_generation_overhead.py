@@ -24,11 +24,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from mcap.reader import make_reader
 
 from client import Client
+from dexlab.stack import Stack
 from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.local import run_local
 from schemas.es import EsGoal, EsPrimitiveJob, EsTrialRequest, OptimizerSpec
 from schemas.trials import TrialRequest, TrialResult
-from services.stack import Stack
 from workers.executors.es import EsTrialExecutor
 
 

@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from bus import request
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from schemas.es import (
     EsGoal,
     EsPrimitiveData,
@@ -36,7 +37,6 @@ from schemas.es import (
 from schemas.es_lookup import EsLookupQuery
 from schemas.jobs import JobState
 from schemas.store import Primitive, Provenance, PutReply
-from services.stack import Stack
 
 MEASURED = ("router", "store", "orchestrator")
 LOOKUP = EsLookupQuery(table="load", hand_config=[0.15] * 16, goal=[7.0, 0, 0, 0, 0, 0])

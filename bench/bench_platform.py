@@ -24,6 +24,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from bus import request
 from client import Client
+from dexlab.stack import Stack
 from orchestrator.learners.es import EsPrimitiveLearner
 from orchestrator.local import run_local
 from schemas.es import (
@@ -38,7 +39,6 @@ from schemas.es import (
 )
 from schemas.es_lookup import EsLookupQuery
 from schemas.store import Primitive, Provenance, PutReply
-from services.stack import Stack
 from workers.executors.es import process_executor
 
 

@@ -27,13 +27,13 @@ from typing import Any
 import zenoh
 
 from client import Client
+from dexlab.stack import Stack
 from schemas.codec import decode, encode
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
 from schemas.jobs import JobStatus
 from schemas.keys import Keys
 from schemas.trials import TrialOutcomes
 from services.recorder import Recorder
-from services.stack import Stack
 from workers.runtime import without_recording
 
 Sample = tuple[str, str, bytes, int]

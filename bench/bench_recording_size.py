@@ -29,6 +29,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from client import Client
+from dexlab.stack import Stack
 from schemas.codec import decode, encode
 from schemas.es import EsPrimitiveJob, EsTrialRequest, OptimizerSpec
 from schemas.jobs import JobState
@@ -36,7 +37,6 @@ from schemas.recording import RecordRequest, RecordSpec
 from schemas.trials import TrialOutcome, TrialOutcomes
 from services.recorder_files import summarize_job
 from services.segments import segments
-from services.stack import Stack
 from workers.executors.es import EsTrialExecutor
 
 

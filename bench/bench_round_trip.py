@@ -26,8 +26,8 @@ from pathlib import Path
 
 from bus import trace
 from client import Client
+from dexlab.stack import Stack
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
-from services.stack import Stack
 
 STEPS = ["worker.put", "worker.sent", "orchestrator.results", "orchestrator.decoded",
          "orchestrator.driver", "orchestrator.told", "orchestrator.asked", "orchestrator.leased",
@@ -42,7 +42,7 @@ def traced_job(generations: int, linger_ms: float, port: int) -> list[tuple[int,
         try:
             with tempfile.TemporaryDirectory() as d, Stack(
                     Path(d), f"tcp/127.0.0.1:{port}", workers=1, router_in_process=False,
-                    recorder_args=["--linger-ms", str(linger_ms)]) as st, \
+                    recorder_linger_ms=linger_ms) as st, \
                     Client(connect=st.endpoint, prefix=st.prefix) as dx:
                 for gens in (2, generations):
                     started = time.time_ns()

@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 from client import Client
+from dexlab.stack import Stack
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
 from schemas.recording import RecordSpec
-from services.stack import Stack
 
 RECORDS = {"all": RecordSpec(), "sampled": RecordSpec(every_trial=False),
            "none": RecordSpec(hz=0, every_trial=False)}
@@ -41,7 +41,7 @@ def measure(generations: int, workers: int, record: str, port: int,
     """CPU ms per counted trial by process name, and the job's wall ms per trial."""
     with tempfile.TemporaryDirectory() as d, Stack(
             Path(d), f"tcp/127.0.0.1:{port}", workers=workers, router_in_process=False,
-            recorder_args=["--linger-ms", str(linger_ms)]) as st, \
+            recorder_linger_ms=linger_ms) as st, \
             Client(connect=st.endpoint, prefix=st.prefix) as dx:
         warm = dx.submit(EsPrimitiveJob(optimizer=OptimizerSpec(max_generations=2)))
         warm.wait(timeout=120)  # the learner's and executors' modules are imported by now

@@ -25,10 +25,10 @@ import numpy as np
 
 from bus import request
 from client import Client
+from dexlab.stack import Stack
 from schemas.es import EsPrimitiveData, ObjectSpec
 from schemas.es_lookup import EsLookupQuery
 from schemas.store import Primitive, Provenance, PutReply
-from services.stack import Stack
 from services.store.db import PrimitiveDB
 from services.store.lookups import LOOKUPS
 

@@ -39,6 +39,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import zenoh
 
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from orchestrator.learners import LEARNERS
 from schemas.codec import decode
 from schemas.dmp import DmpDemonstrateJob, DmpRefineJob, DmpReproduceJob, OperatorMotion
@@ -48,7 +49,6 @@ from schemas.novelty import NoveltyExploreJob, PushWorld, SomCalibrateJob
 from schemas.null import NullJob
 from services.recorder_files import summarize
 from services.segments import segments
-from services.stack import Stack
 
 WORLD = PushWorld(image_width=320, image_height=240, vision_period_s=0.05)
 SHORT = OperatorMotion(translation_mm=(-5.0, 0.0, 0.0), move_s=0.5, duration_s=0.8)

@@ -13,86 +13,79 @@ table of medians over goals x seeds (unreached runs count as over the budget). R
 
 from __future__ import annotations
 
-import argparse
+import re
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
+from dexlab.reproduce.es_sweep import learn_sweep, sweep_parser
 from dexlab.reproduce.fuentes_setup import (
     GOALS,
     LOOSE_THRESHOLD,
-    NOISE,
     PAPER_THRESHOLD,
-    TABLE_NAME,
     THRESHOLD,
-    WEIGHTS,
     fmt_trials,
     quantiles,
     trials_to,
 )
 from methods.es.quality import pose_errors
-from orchestrator.learners.es import EsPrimitiveLearner
-from orchestrator.local import run_local
-from schemas.es import EsPrimitiveJob, OptimizerSpec
-from workers.executors.es import process_executor
+from schemas.es import OptimizerSpec
 
-VARIANTS: dict[str, dict[str, Any]] = {
-    "before": {"step_schedule": "every_generation", "sigma0": 0.05, "lambda0": 0.05,
-               "c_d": 1.2, "window": 10},
-    "every_window w10 c_d 1.2": {"step_schedule": "every_window", "sigma0": 0.05,
-                                 "lambda0": 0.05, "c_d": 1.2, "window": 10},
-    "every_window w5 c_d 1.2": {"step_schedule": "every_window", "sigma0": 0.05,
-                                "lambda0": 0.05, "c_d": 1.2, "window": 5},
-    "every_window w5 c_d 1.5": {"step_schedule": "every_window", "sigma0": 0.05,
-                                "lambda0": 0.05, "c_d": 1.5, "window": 5},
-    "every_window w10 c_d 1.2 sigma0 0.1": {"step_schedule": "every_window", "sigma0": 0.1,
-                                            "lambda0": 0.1, "c_d": 1.2, "window": 10},
-    "every_generation sigma0 0.1": {"step_schedule": "every_generation", "sigma0": 0.1,
-                                    "lambda0": 0.1, "c_d": 1.2, "window": 10},
-    "every_window w5 c_d 1.5 lambda0 0.15": {"step_schedule": "every_window", "sigma0": 0.05,
-                                             "lambda0": 0.15, "c_d": 1.5, "window": 5},
-    "every_window w5 c_d 1.5 lambda0 0.3": {"step_schedule": "every_window", "sigma0": 0.05,
-                                            "lambda0": 0.3, "c_d": 1.5, "window": 5},
-    "every_window w5 c_d 1.5 sigma0 0.1 lambda0 0.25": {
-        "step_schedule": "every_window", "sigma0": 0.1, "lambda0": 0.25, "c_d": 1.5,
-        "window": 5},
-    "every_generation lambda0 0.15": {"step_schedule": "every_generation", "sigma0": 0.05,
-                                      "lambda0": 0.15, "c_d": 1.2, "window": 10},
-    "every_window w3 c_d 1.5 lambda0 0.15": {"step_schedule": "every_window", "sigma0": 0.05,
-                                             "lambda0": 0.15, "c_d": 1.5, "window": 3},
-    "every_window w5 c_d 2 lambda0 0.15": {"step_schedule": "every_window", "sigma0": 0.05,
-                                           "lambda0": 0.15, "c_d": 2.0, "window": 5},
-    "every_window w5 c_d 1.5 sigma0 0.07 lambda0 0.15": {
-        "step_schedule": "every_window", "sigma0": 0.07, "lambda0": 0.15, "c_d": 1.5,
-        "window": 5},
-    "alpha 0.8": {"alpha": 0.8},
-    "alpha 0.3": {"alpha": 0.3},
-    "alpha 0.8 lambda0 0.3": {"alpha": 0.8, "lambda0": 0.3},
-    "precondition": {"precondition": True},
-    "default": {},
-}
+BEFORE: dict[str, Any] = {"step_schedule": "every_generation", "sigma0": 0.05, "lambda0": 0.05,
+                          "c_d": 1.2, "window": 10}
+"""The pre-issue-14 step settings."""
+
+SCHEDULES = ("every_generation", "every_window")
+
+
+def settings_of(name: str) -> dict[str, Any]:
+    """The OptimizerSpec settings a variant's name spells. "default" is today's OptimizerSpec()
+    and "precondition" it preconditioned. "before", or a step schedule first, starts from
+    BEFORE (that schedule); then `wN` sets the window and "KEY VALUE" pairs set fields (c_d,
+    sigma0, lambda0, alpha), lambda0 following sigma0 on BEFORE unless it is named."""
+    if name in ("default", "precondition"):
+        return {"precondition": True} if name == "precondition" else {}
+    words = name.split()
+    out: dict[str, Any] = {}
+    on_before = words[0] == "before" or words[0] in SCHEDULES
+    if on_before:
+        head = words.pop(0)
+        out = {**BEFORE, **({"step_schedule": head} if head in SCHEDULES else {})}
+    if words and re.fullmatch(r"w\d+", words[0]):
+        out["window"] = int(words.pop(0)[1:])
+    pairs = {key: float(value) for key, value in zip(words[::2], words[1::2], strict=True)}
+    if on_before and "sigma0" in pairs and "lambda0" not in pairs:
+        pairs["lambda0"] = pairs["sigma0"]
+    return {**out, **pairs}
+
+
+VARIANTS: dict[str, dict[str, Any]] = {name: settings_of(name) for name in (
+    "before",
+    "every_window w10 c_d 1.2",
+    "every_window w5 c_d 1.2",
+    "every_window w5 c_d 1.5",
+    "every_window w10 c_d 1.2 sigma0 0.1",
+    "every_generation sigma0 0.1",
+    "every_window w5 c_d 1.5 lambda0 0.15",
+    "every_window w5 c_d 1.5 lambda0 0.3",
+    "every_window w5 c_d 1.5 sigma0 0.1 lambda0 0.25",
+    "every_generation lambda0 0.15",
+    "every_window w3 c_d 1.5 lambda0 0.15",
+    "every_window w5 c_d 2 lambda0 0.15",
+    "every_window w5 c_d 1.5 sigma0 0.07 lambda0 0.15",
+    "alpha 0.8",
+    "alpha 0.3",
+    "alpha 0.8 lambda0 0.3",
+    "precondition",
+    "default",
+)}
 """Named OptimizerSpec settings to compare; "before" is the pre-issue-14 default, "default"
 today's OptimizerSpec(). A preconditioned run's 12 probe trials count as 4 generations (f at
 generation g is then its optimiser's generation g)."""
 
 AT_GENERATIONS = (10, 25, 50)
 LEVELS = (PAPER_THRESHOLD, THRESHOLD, LOOSE_THRESHOLD)
-
-
-def _run(variant: str, goal_name: str, seed: int, generations: int) -> dict[str, Any]:
-    """One modified-ES run of `variant` on `goal_name` for `generations` generations."""
-    goal = next(g for g in GOALS if g.name == goal_name)
-    spec = EsPrimitiveJob(name=f"es early {variant} {goal_name}", seed=seed, goal=goal,
-                          optimizer=OptimizerSpec(**VARIANTS[variant], threshold=0.0,
-                                                  max_generations=generations),
-                          weights=WEIGHTS, noise=NOISE, table=TABLE_NAME)
-    t0 = time.perf_counter()
-    result = run_local(EsPrimitiveLearner(spec), process_executor().run).result()
-    return {"variant": variant, "goal": goal_name, "seed": seed, "result": result,
-            "wall_s": time.perf_counter() - t0}
 
 
 def _row(variant: str, runs: list[dict[str, Any]], generations: int) -> dict[str, Any]:
@@ -140,11 +133,8 @@ def _markdown(rows: list[dict[str, Any]]) -> list[str]:
 
 def main() -> None:
     """Run the chosen variants over the six goals and the seeds; print the table."""
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seeds", type=int, default=5)
+    ap = sweep_parser(__doc__, seeds=5, generations=90)
     ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--generations", type=int, default=90)
-    ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--variants", default="before,default",
                     help=f"comma-separated names from: {', '.join(VARIANTS)}")
     args = ap.parse_args()
@@ -152,15 +142,12 @@ def main() -> None:
     unknown = [v for v in names if v not in VARIANTS]
     if unknown:
         ap.error(f"--variants: unknown {unknown}; choose from {list(VARIANTS)}")
-    jobs = [(v, g.name, s) for v in names for g in GOALS
+    jobs = [(v, g, s, OptimizerSpec(**VARIANTS[v], threshold=0.0,
+                                    max_generations=args.generations))
+            for v in names for g in GOALS
             for s in range(args.first_seed, args.first_seed + args.seeds)]
-    runs: dict[str, list[dict[str, Any]]] = {v: [] for v in names}
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futures = [pool.submit(_run, v, g, s, args.generations) for v, g, s in jobs]
-        for fut in tqdm(as_completed(futures), total=len(futures), desc="runs"):
-            r = fut.result()
-            runs[r["variant"]].append(r)
+    runs = learn_sweep("es early", jobs, args.workers)
     wall = time.perf_counter() - t0
     print(f"# Modified ES early phase: 6 Table 2 goals x {args.seeds} seeds "
           f"({args.first_seed}..{args.first_seed + args.seeds - 1}), "

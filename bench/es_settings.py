@@ -11,32 +11,24 @@ median noise-free final errors. Run (about 15 minutes on 2 cores):
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
+from dexlab.reproduce.es_sweep import learn_sweep, sweep_parser
 from dexlab.reproduce.fuentes_setup import (
     GOALS,
-    NOISE,
     PAPER_GENERATIONS,
-    TABLE_NAME,
     THRESHOLD,
-    WEIGHTS,
     fmt_trials,
     quantiles,
     trials_to,
     true_f,
 )
 from methods.es.quality import pose_errors
-from orchestrator.learners.es import EsPrimitiveLearner
-from orchestrator.local import run_local
-from schemas.es import EsPrimitiveJob, OptimizerSpec
-from workers.executors.es import process_executor
+from schemas.es import OptimizerSpec
 
 SWEEP_GOALS = ("+x", "+y", "-z")
 """Three of Table 2's goals: +25 mm x, +25 mm y, -10 mm z."""
@@ -58,19 +50,11 @@ def settings() -> list[Setting]:
     return grid + [(s, lam, spec.c_d, spec.window) for s, lam in UNTIED]
 
 
-def _run(setting: Setting, goal_name: str, seed: int, generations: int) -> dict[str, Any]:
-    """One modified-ES run of `setting` on `goal_name`, stopping at THRESHOLD."""
+def _optimizer(setting: Setting, generations: int) -> OptimizerSpec:
+    """The modified ES of `setting`, stopping at THRESHOLD or after `generations`."""
     sigma0, lambda0, c_d, window = setting
-    goal = next(g for g in GOALS if g.name == goal_name)
-    spec = EsPrimitiveJob(name=f"es settings {setting} {goal_name}", seed=seed, goal=goal,
-                          optimizer=OptimizerSpec(sigma0=sigma0, lambda0=lambda0, c_d=c_d,
-                                                  window=window, threshold=THRESHOLD,
-                                                  max_generations=generations),
-                          weights=WEIGHTS, noise=NOISE, table=TABLE_NAME)
-    t0 = time.perf_counter()
-    result = run_local(EsPrimitiveLearner(spec), process_executor().run).result()
-    return {"setting": setting, "goal": goal_name, "seed": seed, "result": result,
-            "wall_s": time.perf_counter() - t0}
+    return OptimizerSpec(sigma0=sigma0, lambda0=lambda0, c_d=c_d, window=window,
+                         threshold=THRESHOLD, max_generations=generations)
 
 
 def _row(setting: Setting, runs: list[dict[str, Any]], generations: int) -> dict[str, Any]:
@@ -113,20 +97,13 @@ def _markdown(rows: list[dict[str, Any]]) -> list[str]:
 
 def main() -> None:
     """Run the grid over the goals and seeds on a process pool and print the table."""
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--generations", type=int, default=300)
-    ap.add_argument("--workers", type=int, default=2)
-    args = ap.parse_args()
+    args = sweep_parser(__doc__, seeds=3, generations=300).parse_args()
     grid = settings()
-    jobs = [(s, g, seed) for s in grid for g in SWEEP_GOALS for seed in range(args.seeds)]
+    goals = [g for name in SWEEP_GOALS for g in GOALS if g.name == name]
+    jobs = [(s, g, seed, _optimizer(s, args.generations))
+            for s in grid for g in goals for seed in range(args.seeds)]
     t0 = time.perf_counter()
-    runs: dict[Setting, list[dict[str, Any]]] = {s: [] for s in grid}
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futures = [pool.submit(_run, s, g, seed, args.generations) for s, g, seed in jobs]
-        for fut in tqdm(as_completed(futures), total=len(futures), desc="runs"):
-            r = fut.result()
-            runs[r["setting"]].append(r)
+    runs = learn_sweep("es settings", jobs, args.workers)
     wall = time.perf_counter() - t0
     rows = [_row(s, runs[s], args.generations) for s in grid]
     print(f"# Modified ES settings: goals {', '.join(SWEEP_GOALS)}, {args.seeds} seeds each, "

@@ -15,8 +15,10 @@ from bus.rpc import (
     request,
     request_all,
     serve,
+    undeclare_all,
     wait_for_signal,
 )
 
 __all__ = ["BusTimeout", "DexlabError", "make_config", "open_service_session", "open_session",
-           "payload_of", "reply_bytes", "request", "request_all", "serve", "wait_for_signal"]
+           "payload_of", "reply_bytes", "request", "request_all", "serve", "undeclare_all",
+           "wait_for_signal"]

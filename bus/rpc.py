@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -164,6 +164,16 @@ def _reply_error(query: zenoh.Query, error: Error) -> None:
         query.reply_err(encode(error))
     except Exception:  # the querier may be gone; nothing left to tell
         log.debug("could not reply to %s", query.key_expr)
+
+
+def undeclare_all(declared: Iterable[Any]) -> None:
+    """Undeclare every subscriber, queryable and token a service declared; one that fails (its
+    session already closing) is logged at debug level and the others still go."""
+    for d in declared:
+        try:
+            d.undeclare()
+        except Exception:
+            log.debug("undeclare failed", exc_info=True)
 
 
 def payload_of(query: zenoh.Query) -> bytes | None:

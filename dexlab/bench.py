@@ -24,10 +24,10 @@ from typing import Any
 
 from bus import request_all
 from client import Client
+from dexlab.stack import Stack
 from schemas.codec import encode
 from schemas.null import NullJob, NullTrialRequest
 from schemas.trials import LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
-from services.stack import Stack
 from workers.executors.null import NullExecutor
 
 TICK_S = os.sysconf("SC_CLK_TCK")

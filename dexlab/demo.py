@@ -23,10 +23,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from client import Client
+from dexlab.stack import Stack
 from methods.es.quality import pose_errors
 from schemas.es import EsGoal, EsTableJob, ObjectSpec, OptimizerSpec
 from services.recorder_files import wait_recorded
-from services.stack import Stack
 
 PROTOTYPES = [ObjectSpec(shape="box", size_mm=(60, 40, 40), mass_g=75, name="box-40"),
               ObjectSpec(shape="box", size_mm=(60, 50, 40), mass_g=90, name="box-50")]

@@ -123,6 +123,11 @@ class JobDB:
         """Run `fn` when the open transaction commits (never, if it rolls back)."""
         self._after_commit.append(fn)
 
+    def _read(self, sql: str, params: tuple[Any, ...]) -> list[tuple[Any, ...]]:
+        """Every row `sql` selects, read under the lock (so after a transaction in progress)."""
+        with self._lock:
+            return self._conn.execute(sql, params).fetchall()
+
     # jobs -------------------------------------------------------------------------------
     def insert_job(self, c: sqlite3.Connection, job_id: str, kind: str, name: str,
                    spec: dict[str, Any], state: str) -> None:
@@ -145,19 +150,15 @@ class JobDB:
 
     def jobs(self, state: str | None = None, limit: int = 100,
              states: tuple[str, ...] | None = None) -> list[JobRow]:
-        with self._lock:
-            if states:
-                marks = ",".join("?" * len(states))
-                rows = self._conn.execute(
-                    f"SELECT * FROM jobs WHERE state IN ({marks}) ORDER BY created_at LIMIT ?",
-                    (*states, limit)).fetchall()
-            elif state:
-                rows = self._conn.execute(
-                    "SELECT * FROM jobs WHERE state=? ORDER BY created_at DESC LIMIT ?",
-                    (state, limit)).fetchall()
-            else:
-                rows = self._conn.execute(
-                    "SELECT * FROM jobs ORDER BY created_at DESC LIMIT ?", (limit,)).fetchall()
+        if states:
+            marks = ",".join("?" * len(states))
+            rows = self._read(f"SELECT * FROM jobs WHERE state IN ({marks}) ORDER BY created_at "
+                              "LIMIT ?", (*states, limit))
+        elif state:
+            rows = self._read("SELECT * FROM jobs WHERE state=? ORDER BY created_at DESC LIMIT ?",
+                              (state, limit))
+        else:
+            rows = self._read("SELECT * FROM jobs ORDER BY created_at DESC LIMIT ?", (limit,))
         return [_job_row(r) for r in rows]
 
     def put_parts(self, c: sqlite3.Connection, job_id: str,
@@ -185,13 +186,11 @@ class JobDB:
     def checkpoint(self, row: JobRow) -> dict[str, Any]:
         """A job's whole checkpoint: its row's state with the stored parts, in order, under
         ``"parts"`` when it has any, each with its log under ``"log"``."""
-        with self._lock:
-            rows = self._conn.execute(
-                "SELECT idx, state FROM checkpoint_parts WHERE job_id=? ORDER BY idx",
-                (row.id,)).fetchall()
-            logs = self._conn.execute(
-                "SELECT idx, value FROM checkpoint_logs WHERE job_id=? ORDER BY idx, pos",
-                (row.id,)).fetchall()
+        with self._lock:  # the parts and their logs as one commit left them
+            rows = self._read("SELECT idx, state FROM checkpoint_parts WHERE job_id=? ORDER BY idx",
+                              (row.id,))
+            logs = self._read("SELECT idx, value FROM checkpoint_logs WHERE job_id=? "
+                              "ORDER BY idx, pos", (row.id,))
         state = dict(row.checkpoint or {})
         if rows:
             by_part: dict[int, list[Any]] = {}
@@ -221,24 +220,19 @@ class JobDB:
                       "WHERE job_id=? AND trial_id=?", rows)
 
     def trials(self, job_id: str, state: str | None = None) -> list[TrialRow]:
-        with self._lock:
-            if state:
-                rows = self._conn.execute(
-                    "SELECT * FROM trials WHERE job_id=? AND state=? ORDER BY seq",
-                    (job_id, state)).fetchall()
-            else:
-                rows = self._conn.execute(
-                    "SELECT * FROM trials WHERE job_id=? ORDER BY seq", (job_id,)).fetchall()
+        if state:
+            rows = self._read("SELECT * FROM trials WHERE job_id=? AND state=? ORDER BY seq",
+                              (job_id, state))
+        else:
+            rows = self._read("SELECT * FROM trials WHERE job_id=? ORDER BY seq", (job_id,))
         return [TrialRow(*r) for r in rows]
 
     def issued(self, job_id: str, trial_ids: list[str]) -> list[tuple[str, int, str]]:
         """`(trial_id, seq, request JSON)` of those of `trial_ids` the job issued, by seq (a
         read waits for a transaction in progress, so a trial already leased is found)."""
         marks = ",".join("?" * len(trial_ids))
-        with self._lock:
-            return self._conn.execute(
-                f"SELECT trial_id, seq, request FROM trials WHERE job_id=? AND trial_id IN "
-                f"({marks}) ORDER BY seq", (job_id, *trial_ids)).fetchall()
+        return self._read(f"SELECT trial_id, seq, request FROM trials WHERE job_id=? AND "
+                          f"trial_id IN ({marks}) ORDER BY seq", (job_id, *trial_ids))
 
     def trial_count(self, job_id: str) -> int:
         with self._lock:
@@ -255,10 +249,8 @@ class JobDB:
         """Primitives waiting for the store, but those of the jobs in `skip` (a newer
         Dexlab's, left for it)."""
         marks = ",".join("?" * len(skip))
-        with self._lock:
-            return self._conn.execute(
-                f"SELECT id, job_id, payload FROM outbox WHERE job_id NOT IN ({marks}) LIMIT ?",
-                (*skip, limit)).fetchall()
+        return self._read(f"SELECT id, job_id, payload FROM outbox WHERE job_id NOT IN ({marks}) "
+                          "LIMIT ?", (*skip, limit))
 
     def outbox_count(self, job_id: str) -> int:
         with self._lock:

@@ -17,7 +17,7 @@ from typing import Any
 
 import zenoh
 
-from bus import serve, trace
+from bus import serve, trace, undeclare_all
 from bus.shards import Shard
 from bus.throttle import Throttle
 from orchestrator.api import JobsApi
@@ -90,11 +90,7 @@ class Orchestrator:
     def stop(self) -> None:
         self.driver.stop()
         self.desk.close()
-        for d in self._decls:
-            try:
-                d.undeclare()
-            except Exception:
-                log.debug("undeclare failed", exc_info=True)
+        undeclare_all(self._decls)
         self.db.close()
         self.warn.flush()
 
@@ -124,18 +120,3 @@ class Orchestrator:
         self.driver.workers.changed(worker, alive)
         if not alive:
             self.desk.forget(worker)
-
-
-def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None,
-         shard: Shard | None = None) -> None:
-    """Run the orchestrator (or one shard of it) until SIGINT/SIGTERM."""
-    from bus import open_service_session, wait_for_signal
-
-    session = open_service_session(connect, config_file)
-    orch = Orchestrator(session, OrchestratorConfig(data_dir=data_dir, keys=Keys(prefix),
-                                                    shard=shard or Shard())).start()
-    try:
-        wait_for_signal()
-    finally:
-        orch.stop()
-        session.close()

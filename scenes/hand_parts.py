@@ -51,30 +51,24 @@ def add_finger(spec: mujoco.MjSpec, palm: mujoco.MjsBody, name: str, frame: Fing
     l1, l2, l3 = (v / 1000.0 for v in hand.link_lengths_mm)
     tip_r = hand.tip_radius_mm / 1000.0
     link_r = min(0.6 * tip_r, 0.007)
-    body = palm.add_body(name=f"{name}_proximal", pos=list(frame.base), gravcomp=1.0)
-    body.add_joint(name=f"{name}_{first}", type=mujoco.mjtJoint.mjJNT_HINGE,
-                   axis=list(frame.abd_axis))
-    body.add_joint(name=f"{name}_mcp", type=mujoco.mjtJoint.mjJNT_HINGE,
-                   axis=list(frame.flex_axis))
-    body.add_geom(name=f"{name}_link1", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                  fromto=[0, 0, 0, 0, 0, -l1], size=[link_r, 0, 0], contype=2,
-                  conaffinity=0, mass=0.03, rgba=[0.3, 0.3, 0.35, 1])
-    mid = body.add_body(name=f"{name}_middle", pos=[0, 0, -l1], gravcomp=1.0)
-    mid.add_joint(name=f"{name}_pip", type=mujoco.mjtJoint.mjJNT_HINGE,
-                  axis=list(frame.flex_axis))
-    mid.add_geom(name=f"{name}_link2", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                 fromto=[0, 0, 0, 0, 0, -l2], size=[link_r, 0, 0], contype=2,
-                 conaffinity=0, mass=0.02, rgba=[0.3, 0.3, 0.35, 1])
-    dist = mid.add_body(name=f"{name}_distal", pos=[0, 0, -l2], gravcomp=1.0)
-    dist.add_joint(name=f"{name}_dip", type=mujoco.mjtJoint.mjJNT_HINGE,
-                   axis=list(frame.flex_axis))
-    dist.add_geom(name=f"{name}_link3", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                  fromto=[0, 0, 0, 0, 0, -(l3 - tip_r)], size=[link_r, 0, 0], contype=2,
-                  conaffinity=0, mass=0.015, rgba=[0.3, 0.3, 0.35, 1])
-    dist.add_geom(name=f"{name}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, -l3],
+    links = ((l1, 0.03), (l2, 0.02), (l3 - tip_r, 0.015))  # the distal link ends at the tip
+    body, pos = palm, list(frame.base)
+    for k, (segment, joint, (length, mass)) in enumerate(
+            zip(("proximal", "middle", "distal"), FLEXION, links, strict=True), start=1):
+        body = body.add_body(name=f"{name}_{segment}", pos=pos, gravcomp=1.0)
+        if k == 1:
+            body.add_joint(name=f"{name}_{first}", type=mujoco.mjtJoint.mjJNT_HINGE,
+                           axis=list(frame.abd_axis))
+        body.add_joint(name=f"{name}_{joint}", type=mujoco.mjtJoint.mjJNT_HINGE,
+                       axis=list(frame.flex_axis))
+        body.add_geom(name=f"{name}_link{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                      fromto=[0, 0, 0, 0, 0, -length], size=[link_r, 0, 0], contype=2,
+                      conaffinity=0, mass=mass, rgba=[0.3, 0.3, 0.35, 1])
+        pos = [0, 0, -length]
+    body.add_geom(name=f"{name}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, -l3],
                   size=[tip_r, 0, 0], contype=2, conaffinity=0, mass=0.005,
                   rgba=[0.8, 0.6, 0.4, 1], **contact)
-    dist.add_site(name=f"{name}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, -l3],
+    body.add_site(name=f"{name}_tip", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, -l3],
                   size=[1.25 * tip_r, 0, 0], group=4)
     spec.add_sensor(name=f"{name}_touch", type=mujoco.mjtSensor.mjSENS_TOUCH,
                     objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{name}_tip")

@@ -146,13 +146,19 @@ class ForceTrace(Wire):
     targets_n: list[float]
 
 
-class DmpDemoRequest(TrialRequestBase):
-    """Record a demonstration: springs hold the object while the operator's motion moves it."""
+class DmpDemoSetup(Wire):
+    """What a demonstration is recorded under, as the `dmp_demonstrate` job states it and its
+    `dmp_demo` trial carries it: the grasp, the springs and the operator's motion."""
 
-    kind: Literal["dmp_demo"] = "dmp_demo"
     grasp: DmpGrasp = DmpGrasp()
     settings: VsfSettings = VsfSettings()
     motion: OperatorMotion = OperatorMotion()
+
+
+class DmpDemoRequest(DmpDemoSetup, TrialRequestBase):
+    """Record a demonstration: springs hold the object while the operator's motion moves it."""
+
+    kind: Literal["dmp_demo"] = "dmp_demo"
     record_hz: Finite = Field(30.0, gt=0, le=500, description="The authors recorded at 30 Hz.")
 
 
@@ -222,13 +228,10 @@ class DmpExecResult(TrialResultBase):
     trace: ForceTrace
 
 
-class DmpDemonstrateJob(JobSpecBase):
+class DmpDemonstrateJob(DmpDemoSetup, JobSpecBase):
     """Record one demonstration, fit one DMP per pose dimension, store both."""
 
     kind: Literal["dmp_demonstrate"] = "dmp_demonstrate"
-    grasp: DmpGrasp = DmpGrasp()
-    settings: VsfSettings = VsfSettings()
-    motion: OperatorMotion = OperatorMotion()
     n_basis: int = Field(12, ge=2, le=200, description="Kernels per dimension (eq. 8).")
     record_hz: Finite = Field(30.0, gt=0, le=500, description="Demonstration recording rate.")
     table: str = Field("default", min_length=1, max_length=100,

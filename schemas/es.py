@@ -266,12 +266,10 @@ class WarmStart(Wire):
         return self
 
 
-class EsPrimitiveJob(JobSpecBase):
-    """Learn one primitive: one object, one goal."""
+class EsLearningJob(JobSpecBase):
+    """The learning settings `es_primitive` and `es_table` share: the optimiser, how f weighs
+    the perception errors, the sensor noise, the table the results go in and what is recorded."""
 
-    kind: Literal["es_primitive"] = "es_primitive"
-    scene: EsScene = EsScene()
-    goal: EsGoal = EsGoal(pose=(25, 0, 0, 0, 0, 0))
     optimizer: OptimizerSpec = OptimizerSpec()
     weights: list[Finite] = Field(
         default_factory=lambda: list(DEFAULT_WEIGHTS), description="Weight of each perception "
@@ -280,6 +278,14 @@ class EsPrimitiveJob(JobSpecBase):
     table: str = Field("default", min_length=1, max_length=100,
                        description="The primitive table the result is stored in.")
     record: RecordSpec = Field(RecordSpec(), description="What its trials record for viewers.")
+
+
+class EsPrimitiveJob(EsLearningJob):
+    """Learn one primitive: one object, one goal."""
+
+    kind: Literal["es_primitive"] = "es_primitive"
+    scene: EsScene = EsScene()
+    goal: EsGoal = EsGoal(pose=(25, 0, 0, 0, 0, 0))
     warm_start: WarmStart = Field(WarmStart(), description="Start from a stored table's lookup "
                                   "(mode 'table') instead of the optimizer's x0.")
 
@@ -303,7 +309,7 @@ TABLE_GOALS = (EsGoal(pose=(20, 0, 0, 0, 0, 0), name="+x"),
 `es_primitive` and `es_apply`), so that the README's lookups land on or between entries."""
 
 
-class EsTableJob(JobSpecBase):
+class EsTableJob(EsLearningJob):
     """Learn a primitive table: every prototype object x every goal, in parallel."""
 
     kind: Literal["es_table"] = "es_table"
@@ -315,15 +321,7 @@ class EsTableJob(JobSpecBase):
                                                          for g in TABLE_GOALS], min_length=1,
                                 max_length=64,
                                 description="The goals, each learned on every object.")
-    optimizer: OptimizerSpec = OptimizerSpec()
-    weights: list[Finite] = Field(
-        default_factory=lambda: list(DEFAULT_WEIGHTS), description="Weight of each perception "
-        "error in f: x, y, z, azimuth, elevation, roll, then one per fingertip force.")
-    noise: NoiseSpec = NoiseSpec()
-    table: str = Field("default", min_length=1, max_length=100,
-                       description="The primitive table the result is stored in.")
     timestep_s: Finite = Field(0.002, gt=0, le=0.01)
-    record: RecordSpec = Field(RecordSpec(), description="What its trials record for viewers.")
     warm_start: WarmStart = Field(WarmStart(mode="neighbours"), description="Where each entry "
                                   "starts: cold, from the job's finished neighbours, or from a "
                                   "stored table.")

@@ -41,7 +41,6 @@ from typing import Any
 
 import zenoh
 
-from bus import open_service_session, wait_for_signal
 from bus.shards import Shard
 from bus.throttle import Throttle
 from schemas.codec import WireError
@@ -386,17 +385,3 @@ class Recorder(TrialChecks):
             self._unannounced += dropped
             self._warn.warn("dropped held results of jobs it had to forget")
         self._acknowledge()
-
-
-def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None,
-         max_open: int = 256, linger_s: float = Limits.linger_s,
-         shard: Shard | None = None) -> None:
-    """Run the recorder (shard `shard` of its count) until SIGINT/SIGTERM."""
-    session = open_service_session(connect, config_file)
-    rec = Recorder(session, data_dir, Keys(prefix), max_open=max_open,
-                   limits=Limits(linger_s=linger_s), shard=shard).start()
-    try:
-        wait_for_signal()
-    finally:
-        rec.stop()
-        session.close()

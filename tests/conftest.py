@@ -12,10 +12,11 @@ import pytest
 import zenoh
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as `dexlab` sets it (dexlab/__init__.py)
 
 from bus import open_session
+from dexlab.stack import Stack
 from services.router import open_router
-from services.stack import Stack
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -38,10 +39,13 @@ def endpoint() -> str:
 
 @pytest.fixture
 def stack_factory(tmp_path: Path, endpoint: str) -> Iterator:
-    """Build stacks on this test's port; every one is stopped when the test ends."""
+    """Build stacks on this test's port; every one is stopped when the test ends. The store,
+    orchestrator and recorder run as threads of the test's process unless the test asks for
+    processes (`services_in_process=False`: to kill, freeze or restart one, or read its log)."""
     made: list[Stack] = []
 
     def make(workers: int = 1, start: bool = True, **kw) -> Stack:
+        kw.setdefault("services_in_process", True)
         st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=workers,
                    prefix=kw.pop("prefix", "dexlab/test"), **kw)
         made.append(st)

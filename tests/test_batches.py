@@ -18,6 +18,7 @@ import pytest
 from bus import open_session, request
 from bus.shards import Shard
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from orchestrator.driver import DriverConfig
 from orchestrator.service import Orchestrator, OrchestratorConfig
 from schemas.codec import encode
@@ -26,7 +27,6 @@ from schemas.jobs import JobEvent
 from schemas.keys import Keys
 from schemas.null import NullJob, NullTrialResult
 from schemas.trials import Lease, LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
-from services.stack import Stack
 from tests.test_faults import until
 
 
@@ -61,7 +61,8 @@ class PlayedWorker:
 @pytest.fixture
 def services(tmp_path: Path, endpoint: str):
     """Router and store processes; the test starts orchestrators in-process."""
-    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/batch")
+    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/batch",
+               services_in_process=True)
     st.start_router()
     st.start_store()
     session = open_session(endpoint)

@@ -19,10 +19,10 @@ import pytest
 
 from bus import open_session
 from client import Client
+from dexlab.stack import Stack
 from orchestrator.driver import DriverConfig
 from orchestrator.service import Orchestrator, OrchestratorConfig
 from schemas.null import NullJob
-from services.stack import Stack
 from tests.test_batches import counted
 from tests.test_faults import until
 

@@ -22,6 +22,7 @@ import yaml
 
 from bus import DexlabError, open_session, request
 from client import Client
+from dexlab.stack import Stack
 from schemas.dmp import DmpDemonstrateJob, OperatorMotion
 from schemas.errors import ErrorCode
 from schemas.jobs import (
@@ -40,7 +41,6 @@ from schemas.null import NullJob
 from schemas.store import Primitive, Provenance
 from services.dashboard.board import RATE_WINDOW_S, Board
 from services.security import SecureProfile, init_profile
-from services.stack import Stack
 from tests.conftest import free_port
 
 try:
@@ -82,7 +82,8 @@ def get(url: str, headers: dict[str, str] | None = None, method: str = "GET"
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     st = Stack(data_dir=tmp_path_factory.mktemp("dash"), endpoint=f"tcp/127.0.0.1:{free_port()}",
-               workers=1, prefix=PREFIX, dashboard=f"127.0.0.1:{free_port()}").start()
+               services_in_process=True, workers=1, prefix=PREFIX,
+               dashboard=f"127.0.0.1:{free_port()}").start()
     yield st
     st.stop()
 

@@ -16,9 +16,9 @@ import pytest
 from client import Client, DexlabError
 from client.demonstrations import load_trajectory, motion_from_file
 from dexlab.cli import main
+from dexlab.stack import Stack
 from orchestrator.learners.dmp import DmpDemonstrateLearner
 from schemas.dmp import DmpDemonstrateJob, DmpDemoResult, ForceTrace
-from services.stack import Stack
 from tests.conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +29,7 @@ HEADER = "t,x,y,z,rx,ry,rz"
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory):
     st = Stack(data_dir=tmp_path_factory.mktemp("data"), workers=1, prefix="dexlab/demo",
-               endpoint=f"tcp/127.0.0.1:{free_port()}").start()
+               services_in_process=True, endpoint=f"tcp/127.0.0.1:{free_port()}").start()
     yield st
     st.stop()
 

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from methods.es.index import EsTableIndex
 from methods.es.lookup import interpolate
 from methods.es.quality import pose_errors
@@ -38,7 +39,6 @@ from schemas.es import (
 from schemas.es_lookup import EsApplyResult, EsLookupQuery
 from schemas.jobs import JobStatus
 from schemas.store import Primitive, Provenance
-from services.stack import Stack
 from tests.conftest import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,7 +53,7 @@ THRESHOLD = -25.0
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    st = Stack(data_dir=tmp_path_factory.mktemp("apply") / "data",
+    st = Stack(services_in_process=True, data_dir=tmp_path_factory.mktemp("apply") / "data",
                endpoint=f"tcp/127.0.0.1:{free_port()}", workers=2, prefix="dexlab/test")
     yield st.start()
     st.stop()

@@ -109,7 +109,7 @@ def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_fact
 
 @pytest.mark.slow
 def test_store_restart_under_writes_and_lookups_loses_nothing_acknowledged(stack_factory):
-    st = stack_factory(workers=1)
+    st = stack_factory(services_in_process=False, workers=1)
     stop = threading.Event()
     acked: list[int] = []
     answers: list[list[float]] = []

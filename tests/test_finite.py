@@ -20,6 +20,7 @@ import pytest
 
 from bus import request
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from schemas.codec import WireError, decode
 from schemas.errors import ErrorCode
 from schemas.es import EsTrialResult
@@ -28,7 +29,6 @@ from schemas.null import NullJob
 from schemas.store import Primitive, PutManyQuery
 from schemas.trials import LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
 from schemas.versions import PRIMITIVE_VERSION
-from services.stack import Stack
 from services.store.db import PrimitiveDB
 from services.store.verify import verify_store
 from tests.conftest import free_port
@@ -53,7 +53,7 @@ def spelled(doc: dict[str, Any], path: tuple, number: str) -> bytes:
 def stack(tmp_path_factory: pytest.TempPathFactory):
     """Router, orchestrator, store and recorder; no workers (the test plays one)."""
     st = Stack(data_dir=tmp_path_factory.mktemp("data"), endpoint=f"tcp/127.0.0.1:{free_port()}",
-               workers=0, prefix="dexlab/finite").start()
+               services_in_process=True, workers=0, prefix="dexlab/finite").start()
     yield st
     st.stop()
 

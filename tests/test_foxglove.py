@@ -27,6 +27,7 @@ from mcap.records import Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from client import Client
+from dexlab.stack import Stack
 from schemas.codec import decode
 from schemas.es import EsPrimitiveJob, EsTrialRequest, OptimizerSpec
 from schemas.jobs import JobState
@@ -37,7 +38,6 @@ from services.foxglove_channels import TOPICS
 from services.foxglove_frames import JobView, SceneLibrary
 from services.recorder_files import summarize_job
 from services.segments import segments
-from services.stack import Stack
 from tests.conftest import free_port
 from workers.executors.dmp import DmpDemoExecutor
 from workers.executors.es import EsTrialExecutor
@@ -51,7 +51,7 @@ WORLD = PushWorld(image_width=320, image_height=240, vision_period_s=0.05)
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    st = Stack(data_dir=tmp_path_factory.mktemp("foxglove") / "data",
+    st = Stack(services_in_process=True, data_dir=tmp_path_factory.mktemp("foxglove") / "data",
                endpoint=f"tcp/127.0.0.1:{free_port()}", workers=2, prefix="dexlab/fox")
     yield st.start()
     st.stop()

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from bus import request
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from schemas.codec import MAX_PAYLOAD_BYTES, WireError, decode
 from schemas.errors import Error, ErrorCode
 from schemas.es import EsPrimitiveJob, EsTableJob, EsTrialResult
@@ -26,7 +27,6 @@ from schemas.es_lookup import EsLookupQuery
 from schemas.jobs import JobsQuery
 from schemas.store import GetQuery, ListQuery, Primitive, PutReply
 from schemas.trials import LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
-from services.stack import Stack
 from tests.conftest import free_port
 from tests.test_store import es_primitive
 

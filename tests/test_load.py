@@ -14,13 +14,13 @@ import pytest
 from bench.bench_load import drain, run_load, submit_many
 from bus import open_session
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from orchestrator.driver import DriverConfig
 from orchestrator.service import Orchestrator, OrchestratorConfig
 from schemas.errors import ErrorCode
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
 from schemas.jobs import JobState
 from schemas.keys import Keys
-from services.stack import Stack
 from tests.test_jobs_bus import small_table
 
 

@@ -22,6 +22,7 @@ import zenoh
 from bus import DexlabError, open_session, request, request_all
 from bus.shards import Shard
 from client import Client
+from dexlab.stack import Stack
 from schemas.errors import ErrorCode
 from schemas.jobs import JobState
 from schemas.null import NullJob
@@ -32,7 +33,6 @@ from services.dashboard.feed import Feed
 from services.recorder import Recorder
 from services.recorder_files import wait_recorded
 from services.segments import segments
-from services.stack import Stack
 from tests.conftest import free_port
 from tests.test_dashboard import get, wait_until
 
@@ -57,7 +57,7 @@ class Deployment:
 def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
     root = tmp_path_factory.mktemp("records")
     stack = Stack(data_dir=root / "stack", endpoint=f"tcp/127.0.0.1:{free_port()}", workers=1,
-                  recorders=0, prefix=PREFIX).start()
+                  services_in_process=True, recorders=0, prefix=PREFIX).start()
     session = open_session(stack.endpoint)
     recorders = [Recorder(session, root / f"shard-{i}", stack.keys, shard=Shard(i, 2)).start()
                  for i in range(2)]

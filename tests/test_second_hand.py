@@ -17,6 +17,7 @@ import pytest
 from pydantic import ValidationError
 
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from methods.errors import LookupFailed
 from methods.es.index import EsTableIndex
 from methods.es.lookup import interpolate
@@ -38,7 +39,6 @@ from schemas.es import (
 )
 from schemas.es_lookup import EsApplyResult, EsLookupAnswer, EsLookupQuery
 from schemas.store import Primitive, Provenance
-from services.stack import Stack
 from tests.conftest import free_port
 from workers.executors.base import TrialFailed
 from workers.executors.es import EsTrialExecutor
@@ -194,7 +194,7 @@ GOALS = {"x": (EsGoal(pose=(20, 0, 0, 0, 0, 0), name="+x"), [0.22, 0, 0, 0.22, 0
 
 @pytest.fixture(scope="module")
 def dx(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Client]:
-    st = Stack(data_dir=tmp_path_factory.mktemp("second") / "data",
+    st = Stack(services_in_process=True, data_dir=tmp_path_factory.mktemp("second") / "data",
                endpoint=f"tcp/127.0.0.1:{free_port()}", workers=1, prefix="dexlab/test")
     st.start()
     try:

@@ -20,6 +20,7 @@ import zenoh
 
 from bus import make_config, open_session, request
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from schemas.errors import ErrorCode
 from schemas.es import EsGoal, EsPrimitiveJob, OptimizerSpec
 from schemas.jobs import JobState
@@ -35,7 +36,6 @@ from services.security import (
     init_profile,
     rotate,
 )
-from services.stack import Stack
 from tests.conftest import free_port
 from tests.test_store import es_primitive
 
@@ -52,7 +52,8 @@ def profile(tmp_path_factory: pytest.TempPathFactory) -> SecureProfile:
 @pytest.fixture(scope="module")
 def secure_stack(profile: SecureProfile, tmp_path_factory: pytest.TempPathFactory):
     st = Stack(data_dir=tmp_path_factory.mktemp("data"), prefix=PREFIX, workers=1,
-               endpoint=f"tls/127.0.0.1:{free_port()}", configs=profile.configs()).start()
+               services_in_process=True, endpoint=f"tls/127.0.0.1:{free_port()}",
+               configs=profile.configs()).start()
     yield st
     st.stop()
 

@@ -18,10 +18,10 @@ import zenoh
 from bus import open_session
 from bus.throttle import OVERFLOW, Throttle
 from client import Client
+from dexlab.stack import Stack
 from orchestrator.service import Orchestrator, OrchestratorConfig
 from schemas.jobs import JobState
 from schemas.null import NullJob
-from services.stack import Stack
 from tests.test_batches import PlayedWorker
 from tests.test_dashboard import wait_until
 

@@ -28,10 +28,10 @@ BAD_PAYLOADS = [
 @pytest.fixture(scope="module")
 def bare_stack(tmp_path_factory: pytest.TempPathFactory):
     """Router, orchestrator, store and recorder; no workers needed to answer queries."""
-    from services.stack import Stack
+    from dexlab.stack import Stack
     from tests.conftest import free_port
 
-    st = Stack(data_dir=tmp_path_factory.mktemp("data"),
+    st = Stack(services_in_process=True, data_dir=tmp_path_factory.mktemp("data"),
                endpoint=f"tcp/127.0.0.1:{free_port()}", workers=0, prefix="dexlab/test").start()
     yield st
     st.stop()

@@ -27,6 +27,7 @@ from typing import Any
 
 import zenoh
 
+from bus import undeclare_all
 from bus.shards import Shard
 from bus.throttle import Throttle
 from schemas.codec import WireError, decode
@@ -194,11 +195,7 @@ class Redelivery:
         return self
 
     def close(self) -> None:
-        for d in self._decls:
-            try:
-                d.undeclare()
-            except Exception:
-                log.debug("undeclare failed", exc_info=True)
+        undeclare_all(self._decls)
         with self._cond:
             self._stopping = True
             self._cond.notify_all()

@@ -8,12 +8,13 @@ from pathlib import Path
 from typing import Any
 
 from dexlab.commands.common import UsageError, connect_args, dashboard_listen, endpoints
+from dexlab.serve import ROLES, ServiceArgs, run_until_signal
 from schemas.keys import DEFAULT_ENDPOINT, DEFAULT_PREFIX
 
 
 def cmd_up(args: argparse.Namespace) -> None:
     from bus import wait_for_signal
-    from services.stack import Stack
+    from dexlab.stack import Stack
 
     n = args.workers or os.cpu_count() or 1
     dashboard = dashboard_listen(args.dashboard)
@@ -42,21 +43,15 @@ def cmd_service(args: argparse.Namespace) -> None:
         from services.router import main as router_main
 
         router_main(args.listen, args.config)
-    elif name == "orchestrator":
+    elif name in ROLES:
         from bus.shards import Shard
-        from orchestrator.service import main as orch_main
 
-        orch_main(endpoints(args), args.data, args.prefix, args.config, Shard.parse(args.shard))
-    elif name == "store":
-        from services.store.service import main as store_main
-
-        store_main(endpoints(args), args.data, args.prefix, args.config)
-    elif name == "recorder":
-        from bus.shards import Shard
-        from services.recorder import main as rec_main
-
-        rec_main(endpoints(args), args.data, args.prefix, args.config, args.max_open,
-                 args.linger_ms / 1000.0, Shard.parse(args.shard))
+        shard = Shard.parse(args.shard) if name != "store" else Shard()
+        linger = args.linger_ms / 1000.0 if name == "recorder" else None
+        run_until_signal(name, ServiceArgs(
+            connect=endpoints(args), data_dir=args.data, prefix=args.prefix,
+            config_file=args.config, shard=shard,
+            max_open=args.max_open if name == "recorder" else 256, linger_s=linger))
     elif name == "worker":
         from workers.runtime import main as worker_main
 

@@ -46,6 +46,7 @@ from dexlab.reproduce.fuentes_setup import (
     WEIGHTS,
     Budget,
 )
+from dexlab.stack import Stack
 from orchestrator.learners.es import EsPrimitiveLearner, EsTableLearner
 from orchestrator.local import run_local
 from schemas.es import (
@@ -60,7 +61,6 @@ from schemas.es import (
 )
 from schemas.es_lookup import EsApplyResult
 from schemas.store import Primitive, Provenance
-from services.stack import Stack
 from workers.executors.es import process_executor
 
 
@@ -80,18 +80,25 @@ def _learn_table(index: int, obj: ObjectSpec, goals: list[EsGoal], generations: 
             "wall_s": time.perf_counter() - t0}
 
 
-def _learn_primitive(method: str, goal: EsGoal, seed: int, generations: int) -> dict[str, Any]:
-    """One full-budget run of `method` on `goal` (threshold 0: never met, so never stops early)."""
-    basis = method == "modified_es_basis"
-    spec = EsPrimitiveJob(name=f"fuentes {method} {goal.name}", seed=seed, goal=goal,
-                          optimizer=OptimizerSpec(method="modified_es" if basis else method,
-                                                  precondition=basis, threshold=0.0,
-                                                  max_generations=generations),
+def learn_primitive(name: str, goal: EsGoal, seed: int, optimizer: OptimizerSpec
+                    ) -> dict[str, Any]:
+    """One `es_primitive` job of `goal` learned by `optimizer` with the reproduction's weights,
+    noise and table, in this process over the real `es_trial` executor: the goal's name, the
+    seed, the learner's result and the wall seconds it took."""
+    spec = EsPrimitiveJob(name=name, seed=seed, goal=goal, optimizer=optimizer,
                           weights=WEIGHTS, noise=NOISE, table=TABLE_NAME)
     t0 = time.perf_counter()
     result = run_local(EsPrimitiveLearner(spec), process_executor().run).result()
-    return {"kind": "compare", "method": method, "goal": goal.name, "seed": seed,
-            "result": result, "wall_s": time.perf_counter() - t0}
+    return {"goal": goal.name, "seed": seed, "result": result, "wall_s": time.perf_counter() - t0}
+
+
+def _learn_primitive(method: str, goal: EsGoal, seed: int, generations: int) -> dict[str, Any]:
+    """One full-budget run of `method` on `goal` (threshold 0: never met, so never stops early)."""
+    basis = method == "modified_es_basis"
+    optimizer = OptimizerSpec(method="modified_es" if basis else method, precondition=basis,
+                              threshold=0.0, max_generations=generations)
+    return {"kind": "compare", "method": method,
+            **learn_primitive(f"fuentes {method} {goal.name}", goal, seed, optimizer)}
 
 
 # --- generalisation ---------------------------------------------------------------------------
@@ -136,7 +143,7 @@ def _generalise(primitives: list[EsPrimitiveData], goals: list[EsGoal], data_dir
                           command=command, weights=WEIGHTS, threshold=THRESHOLD, noise=NOISE,
                           seed=seed)
 
-    with Stack(data_dir, _free_endpoint(), workers=2) as stack, \
+    with Stack(data_dir, _free_endpoint(), workers=2, services_in_process=True) as stack, \
             Client(connect=stack.endpoint, prefix=stack.prefix, timeout=30) as dx:
         dx.store.put_many(table)
         looked = _apply_all(dx, [job(obj, goal, 100 + k) for obj in objects

@@ -99,7 +99,7 @@ class Budget:
 
 FULL = Budget(goals=tuple(g.name for g in GOALS), table_generations=300,
               compare_generations=200, seeds=10)
-QUICK = Budget(goals=("+x", "-z"), table_generations=30, compare_generations=30, seeds=1)
+QUICK = Budget(goals=("+x", "-z"), table_generations=20, compare_generations=20, seeds=1)
 
 
 def trials_to(method: str, history: list[float], threshold: float) -> int | None:

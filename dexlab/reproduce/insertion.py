@@ -110,7 +110,7 @@ class Budget:
 
 
 FULL = Budget(generations=300, starts=60)
-QUICK = Budget(generations=50, starts=4, max_moves=20)
+QUICK = Budget(generations=30, starts=3, max_moves=20)
 
 MAX_OFFSET_MM = 3.0
 MAX_YAW_DEG = 6.0

@@ -45,6 +45,18 @@ class SpecLearner:
         return cls(expect_spec(spec, cls.job, cls))  # type: ignore[call-arg]
 
     @classmethod
+    def needed(cls, spec: JobSpec, primitives: dict[str, Primitive],
+               data: type, what: str) -> tuple[Any, Primitive]:
+        """`spec` as the job kind this learner runs, and the fetched primitive its `needs`
+        field names, or a ValueError where that is no stored `data` (`what` names it)."""
+        spec = expect_spec(spec, cls.job, cls)
+        wanted = getattr(spec, str(cls.needs))
+        prim = primitives.get(wanted)
+        if prim is None or not isinstance(prim.data, data):
+            raise ValueError(f"{cls.needs}: {wanted!r} is not a stored {what}")
+        return spec, prim
+
+    @classmethod
     def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> Self:
         """The learner a checkpoint described."""
         return cls(expect_spec(spec, cls.job, cls), state)  # type: ignore[call-arg]

@@ -344,10 +344,7 @@ class DmpReproduceLearner(SpecLearner):
 
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> DmpReproduceLearner:
-        spec = expect_spec(spec, DmpReproduceJob, cls)
-        prim = primitives.get(spec.dmp_id)
-        if prim is None or not isinstance(prim.data, DmpPrimitiveData):
-            raise ValueError(f"dmp_id: {spec.dmp_id!r} is not a stored DMP primitive")
+        spec, prim = cls.needed(spec, primitives, DmpPrimitiveData, "DMP primitive")
         return cls(spec, reproduction_plan(spec, prim.data), aim=aim_of(spec, prim.data))
 
     @classmethod

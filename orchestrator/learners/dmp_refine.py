@@ -323,10 +323,7 @@ class DmpRefineLearner(SpecLearner):
 
     @classmethod
     def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> DmpRefineLearner:
-        spec = expect_spec(spec, DmpRefineJob, cls)
-        prim = primitives.get(spec.dmp_id)
-        if prim is None or not isinstance(prim.data, DmpPrimitiveData):
-            raise ValueError(f"dmp_id: {spec.dmp_id!r} is not a stored DMP primitive")
+        spec, prim = cls.needed(spec, primitives, DmpPrimitiveData, "DMP primitive")
         duration_of(spec, prim.data)  # a duration_scale past the longest reproduction is refused
         return cls(spec, prim.data, spec.table or prim.table)
 

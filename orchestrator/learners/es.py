@@ -8,7 +8,7 @@ the entries are asked together and warm-started by orchestrator/learners/es_engi
 from __future__ import annotations
 
 from collections import Counter
-from typing import Any
+from typing import Any, ClassVar, Self
 
 from orchestrator.learners import es_warm
 from orchestrator.learners.base import expect_spec
@@ -23,16 +23,31 @@ def _table_scene(spec: EsTableJob, obj: ObjectSpec) -> EsScene:
     return EsScene(hand=spec.hand, object=obj, timestep_s=spec.timestep_s)
 
 
-def _warm_table(spec: EsPrimitiveJob | EsTableJob, primitives: dict[str, Primitive]
-                ) -> list[Primitive] | None:
-    """The stored table's entries that mode 'table' starts from (None in the other modes)."""
-    table = spec.warm_start.table
-    return None if table is None else es_warm.table_entries(list(primitives.values()), table)
+class _EsLearner(EsEngine):
+    """What both ES learners build the same way: a fresh one from its spec and the stored table
+    a warm start of mode 'table' starts from, or one from its checkpoint."""
+
+    job: ClassVar[type[EsPrimitiveJob] | type[EsTableJob]]
+    """The job kind the learner runs."""
+
+    @classmethod
+    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> Self:
+        """A fresh learner for its job kind (with the table it warm-starts from)."""
+        spec = expect_spec(spec, cls.job, cls)
+        name = spec.warm_start.table
+        table = None if name is None else es_warm.table_entries(list(primitives.values()), name)
+        return cls(spec, table=table)  # type: ignore[call-arg]
+
+    @classmethod
+    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> Self:
+        """The learner a checkpoint described (an empty one: the job never started)."""
+        return cls(expect_spec(spec, cls.job, cls), state or None)  # type: ignore[call-arg]
 
 
-class EsPrimitiveLearner(EsEngine):
+class EsPrimitiveLearner(_EsLearner):
     """Learns one primitive (one object, one goal): the `es_primitive` job kind."""
 
+    job = EsPrimitiveJob
     spec: EsPrimitiveJob
 
     def __init__(self, spec: EsPrimitiveJob, state: dict[str, Any] | None = None,
@@ -50,22 +65,11 @@ class EsPrimitiveLearner(EsEngine):
         """The learned command, its final measurement and the per-generation f history."""
         return self.entries[0].summary(with_history=True)
 
-    @classmethod
-    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> EsPrimitiveLearner:
-        """A fresh learner for an `es_primitive` job (with the table it warm-starts from)."""
-        spec = expect_spec(spec, EsPrimitiveJob, cls)
-        return cls(spec, table=_warm_table(spec, primitives))
 
-    @classmethod
-    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> EsPrimitiveLearner:
-        """The learner a checkpoint described."""
-        # an empty checkpoint: the job never started
-        return cls(expect_spec(spec, EsPrimitiveJob, cls), state or None)
-
-
-class EsTableLearner(EsEngine):
+class EsTableLearner(_EsLearner):
     """Learns table 1 of section 2.2 (prototype objects x perceptual goals): `es_table` jobs."""
 
+    job = EsTableJob
     spec: EsTableJob
 
     def __init__(self, spec: EsTableJob, state: dict[str, Any] | None = None,
@@ -95,15 +99,3 @@ class EsTableLearner(EsEngine):
                 "confirm_failures": sum(e.confirm_failures for e in self.entries),
                 "trials": sum(e.trials for e in self.entries),
                 "grasp_trials": sum(g["trials"] for g in self.grasps)}
-
-    @classmethod
-    def create(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> EsTableLearner:
-        """A fresh learner for an `es_table` job (with the table it warm-starts from)."""
-        spec = expect_spec(spec, EsTableJob, cls)
-        return cls(spec, table=_warm_table(spec, primitives))
-
-    @classmethod
-    def from_state(cls, spec: JobSpec, state: dict[str, Any]) -> EsTableLearner:
-        """The learner a checkpoint described."""
-        # an empty checkpoint: the job never started
-        return cls(expect_spec(spec, EsTableJob, cls), state or None)

@@ -426,10 +426,7 @@ class NoveltyExploreLearner(SpecLearner):
     @classmethod
     def _som(cls, spec: JobSpec, primitives: dict[str, Primitive]) -> SomData:
         """The job's SOM from the fetched primitives, checked against the job's camera."""
-        spec = expect_spec(spec, NoveltyExploreJob, cls)
-        prim = primitives.get(spec.som_id)
-        if prim is None or not isinstance(prim.data, SomData):
-            raise ValueError(f"som_id {spec.som_id!r} does not name a stored SOM")
+        spec, prim = cls.needed(spec, primitives, SomData, "SOM")
         som = prim.data
         if (som.world.image_width, som.world.image_height) != (
                 spec.world.image_width, spec.world.image_height):

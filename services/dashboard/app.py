@@ -20,11 +20,12 @@ import logging
 import os
 import re
 import secrets
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pydantic import BaseModel
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
 from starlette.middleware import Middleware
@@ -195,6 +196,16 @@ def _job_id(request: Request) -> str:
     return job_id
 
 
+async def _on_job(call: Callable[[str], BaseModel], request: Request) -> Response:
+    """`call` (a feed request about one job) on the path's job id, off the event loop: its
+    reply as JSON, or the error it or the id raised."""
+    try:
+        reply = await run_in_threadpool(call, _job_id(request))
+    except DexlabError as exc:
+        return _error(exc.error)
+    return JSONResponse(reply.model_dump(mode="json"))
+
+
 def create_app(board: Board, feed: Feed, records: Path | None = None,
                credentials: Credentials | None = None, loopback: bool = True,
                tick_s: float = 0.25) -> Starlette:
@@ -237,21 +248,13 @@ def create_app(board: Board, feed: Feed, records: Path | None = None,
                                  headers={"Cache-Control": "no-store"})
 
     async def job(request: Request) -> Response:
-        try:
-            status = await run_in_threadpool(feed.status, _job_id(request))
-        except DexlabError as exc:
-            return _error(exc.error)
-        return JSONResponse(status.model_dump(mode="json"))
+        return await _on_job(feed.status, request)
 
     async def cancel(request: Request) -> Response:
         if CSRF_HEADER not in request.headers:
             return _error(Error(code=ErrorCode.INVALID, field=CSRF_HEADER,
                                 message=f"a cancel must carry the {CSRF_HEADER} header"))
-        try:
-            reply = await run_in_threadpool(feed.cancel, _job_id(request))
-        except DexlabError as exc:
-            return _error(exc.error)
-        return JSONResponse(reply.model_dump(mode="json"))
+        return await _on_job(feed.cancel, request)
 
     async def record(request: Request) -> Response:
         name = request.path_params["name"]

@@ -238,27 +238,28 @@ class Board:
         """A batch of `trials` outcomes from one worker."""
         now = time.time() if now is None else now
         with self._lock:
-            w = self._workers.get(worker_id)
-            if w is None:
-                if len(self._workers) >= MAX_WORKERS:
-                    return
-                w = self._workers[worker_id] = _Worker(alive=True, seen=now)
-            w.trials += trials
-            w.seen = now
-            w.recent.append((now, trials))
-            self._dirty["workers"] = True
+            if (w := self._seen(worker_id, True, now)) is not None:
+                w.trials += trials
+                w.recent.append((now, trials))
 
     def on_worker(self, worker_id: str, alive: bool, now: float | None = None) -> None:
         """A worker's liveliness token appeared or went away."""
         now = time.time() if now is None else now
         with self._lock:
-            w = self._workers.get(worker_id)
-            if w is None:
-                if len(self._workers) >= MAX_WORKERS:
-                    return
-                w = self._workers[worker_id] = _Worker(alive=alive, seen=now)
-            w.alive, w.seen = alive, now
-            self._dirty["workers"] = True
+            if (w := self._seen(worker_id, alive, now)) is not None:
+                w.alive = alive
+
+    def _seen(self, worker_id: str, alive: bool, now: float) -> _Worker | None:
+        """The worker's entry, seen at `now` (a new one starts `alive`), or None when
+        `MAX_WORKERS` others are tracked already; called under the lock."""
+        w = self._workers.get(worker_id)
+        if w is None:
+            if len(self._workers) >= MAX_WORKERS:
+                return None
+            w = self._workers[worker_id] = _Worker(alive=alive, seen=now)
+        w.seen = now
+        self._dirty["workers"] = True
+        return w
 
     def on_service(self, name: str, alive: bool) -> None:
         """A service's liveliness token (`services/{name}/{instance}`)."""

@@ -21,7 +21,7 @@ from typing import Any
 
 import zenoh
 
-from bus import BusTimeout, DexlabError, request, request_all
+from bus import BusTimeout, DexlabError, request, request_all, undeclare_all
 from bus.throttle import Throttle
 from schemas.codec import WireError, decode
 from schemas.errors import Error, ErrorCode
@@ -89,11 +89,7 @@ class Feed:
         return self
 
     def stop(self) -> None:
-        for d in self._decls:
-            try:
-                d.undeclare()
-            except Exception:
-                log.debug("undeclare failed", exc_info=True)
+        undeclare_all(self._decls)
         self._stopping.set()
         self._wake.set()
         self._thread.join(timeout=10)

@@ -144,16 +144,3 @@ class StoreService:
             self.warn.error("lookups of a batch failed", f"; the last: {type(exc).__name__}",
                             exc_info=True)
             return Error(code=ErrorCode.INTERNAL, message=f"{type(exc).__name__}: {exc}")
-
-
-def main(connect: list[str], data_dir: Path, prefix: str, config_file: Path | None = None) -> None:
-    """Run the store until SIGINT/SIGTERM."""
-    from bus import open_service_session, wait_for_signal
-
-    session = open_service_session(connect, config_file)
-    store = StoreService(session, data_dir, Keys(prefix)).start()
-    try:
-        wait_for_signal()
-    finally:
-        store.stop()
-        session.close()

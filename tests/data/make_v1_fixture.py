@@ -21,10 +21,10 @@ import time
 from pathlib import Path
 
 from client import Client
+from dexlab.stack import Stack
 from schemas.dmp import DmpDemonstrateJob, OperatorMotion
 from schemas.es import EsGoal, EsTableJob, ObjectSpec, OptimizerSpec
 from schemas.novelty import NoveltyExploreJob, PushWorld, SomCalibrateJob
-from services.stack import Stack
 
 
 def main(out: Path) -> None:

@@ -3,7 +3,11 @@ when asked, the dashboard.
 
 `dexlab up`, `dexlab demo` and the tests all use it. Each service is its own process
 (`python -m dexlab <service> ...`); the router may instead live in this process (the embedded
-default). Stopping sends SIGTERM, waits, then SIGKILLs whatever is left.
+default), and so may the store, the orchestrator shards and the recorder shards
+(`services_in_process`: the same services, each on its own session, as threads of this
+process; the tests run so unless they kill or freeze one of them, which saves three process
+start-ups a stack). Workers are always processes. Stopping sends SIGTERM, waits, then SIGKILLs
+whatever is left.
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from pathlib import Path
 import zenoh
 
 from bus import BusTimeout, DexlabError, open_session, request
+from bus.shards import Shard
+from dexlab.serve import Running, ServiceArgs, start_service
 from schemas.jobs import JobsList, JobsQuery
 from schemas.keys import DEFAULT_ENDPOINT, Keys
 from schemas.store import ListQuery, PrimitiveList
@@ -47,9 +53,13 @@ class Stack:
     log_dir: Path | None = None
     dashboard: str | None = None
     """Where the dashboard serves its page (`HOST:PORT`); None runs no dashboard."""
-    recorder_args: list[str] = field(default_factory=list)
-    """Further `dexlab recorder` options (e.g. `--linger-ms 0`)."""
+    recorder_linger_ms: float | None = None
+    """The recorders' `--linger-ms` (None: their default)."""
+    services_in_process: bool = False
+    """Run the store, orchestrator and recorder shards as threads of this process."""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    services: dict[str, tuple[Running, zenoh.Session]] = field(default_factory=dict)
+    """The services running in this process, by name, with their sessions."""
     router: zenoh.Session | None = None
 
     @property
@@ -85,20 +95,35 @@ class Stack:
             self._spawn("router", "router", "--listen", self.endpoint)
             self._client_session(time.monotonic() + 30).close()  # listening before services start
 
-    def start_orchestrator(self, shard: int = 0) -> subprocess.Popen:
+    def _serve(self, name: str, role: str, shard: Shard | None = None) -> None:
+        """Start one service in this process, on its own session, as its process would run."""
+        linger = None if self.recorder_linger_ms is None else self.recorder_linger_ms / 1000.0
+        self.services[name] = start_service(role, ServiceArgs(
+            connect=[self.endpoint], data_dir=self.data_dir, prefix=self.prefix,
+            config_file=self.config_for(role), shard=shard or Shard(), linger_s=linger))
+
+    def start_orchestrator(self, shard: int = 0) -> None:
         """Start one orchestrator shard ("orchestrator", or "orchestrator-I" of several)."""
         name = "orchestrator" if self.orchestrators == 1 else f"orchestrator-{shard}"
-        return self._spawn(name, "orchestrator", *self._common(), "--data", str(self.data_dir),
-                           "--shard", f"{shard}/{self.orchestrators}")
+        if self.services_in_process:
+            return self._serve(name, "orchestrator", Shard(shard, self.orchestrators))
+        self._spawn(name, "orchestrator", *self._common(), "--data", str(self.data_dir),
+                    "--shard", f"{shard}/{self.orchestrators}")
 
-    def start_store(self) -> subprocess.Popen:
-        return self._spawn("store", "store", *self._common(), "--data", str(self.data_dir))
+    def start_store(self) -> None:
+        if self.services_in_process:
+            return self._serve("store", "store")
+        self._spawn("store", "store", *self._common(), "--data", str(self.data_dir))
 
-    def start_recorder(self, shard: int = 0) -> subprocess.Popen:
+    def start_recorder(self, shard: int = 0) -> None:
         """Start one recorder shard ("recorder", or "recorder-I" of several)."""
         name = "recorder" if self.recorders == 1 else f"recorder-{shard}"
-        return self._spawn(name, "recorder", *self._common(), "--data", str(self.data_dir),
-                           "--shard", f"{shard}/{self.recorders}", *self.recorder_args)
+        if self.services_in_process:
+            return self._serve(name, "recorder", Shard(shard, self.recorders))
+        linger = ([] if self.recorder_linger_ms is None
+                  else ["--linger-ms", str(self.recorder_linger_ms)])
+        self._spawn(name, "recorder", *self._common(), "--data", str(self.data_dir),
+                    "--shard", f"{shard}/{self.recorders}", *linger)
 
     def start_dashboard(self) -> subprocess.Popen:
         assert self.dashboard is not None
@@ -156,7 +181,7 @@ class Stack:
     def wait_ready(self, timeout: float = 60.0, workers: int | None = None) -> None:
         """Block until orchestrator and store answer and `workers` workers hold tokens."""
         want = self.workers if workers is None else workers
-        recorders = sum(n.startswith("recorder") for n in self.procs)  # those started
+        recorders = sum(n.startswith("recorder") for n in [*self.procs, *self.services])
         deadline = time.monotonic() + timeout
         with self._client_session(deadline) as s:
             while True:
@@ -195,13 +220,17 @@ class Stack:
                 time.sleep(0.1)
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
-        """Send `sig` to one service (tests use SIGKILL and SIGSTOP)."""
+        """Send `sig` to one service's process (tests use SIGKILL and SIGSTOP)."""
+        if name in self.services:
+            raise ValueError(f"{name} runs in this process: no signal reaches it alone "
+                             "(start the stack without services_in_process)")
         self.procs[name].send_signal(sig)
         if sig in (signal.SIGKILL, signal.SIGTERM):
             self.procs[name].wait(timeout=10)
 
     def stop(self, timeout: float = 10.0) -> None:
-        """SIGTERM every process, wait for them, SIGKILL stragglers, close the router."""
+        """SIGTERM every process, wait for them, SIGKILL stragglers, stop the services of this
+        process, close the router."""
         for p in self.procs.values():
             if p.poll() is None:
                 try:
@@ -217,6 +246,10 @@ class Stack:
                 p.kill()
                 p.wait()
         self.procs.clear()
+        for service, session in reversed(self.services.values()):
+            service.stop()
+            session.close()
+        self.services.clear()
         if self.router is not None:
             self.router.close()
             self.router = None
