@@ -20,9 +20,33 @@ from services.router import open_router
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Tests marked slow run first, so that parallel workers do not end on one long test
-    (`pytest -m "not slow"` leaves them out)."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    """Spread the slow tests over pytest-xdist's workers and start them first, so that no
+    worker ends the run alone on a queue of long tests (`pytest -m "not slow"` leaves them out).
+
+    `--dist worksteal` hands worker k the k-th of N contiguous shares of this order (sizes as
+    it cuts them) and later steals from the ends of the queues: so each share begins with its
+    bin of slow tests, dealt longest first to the lightest bin by the seconds each mark names
+    (a scheduling hint measured on 2 cores, asserted nowhere), and goes on with the other
+    tests in file order, which keeps a module's tests and its fixtures together."""
+    def seconds(item: pytest.Item) -> float:
+        mark = item.get_closest_marker("slow")
+        return float(mark.args[0]) if mark is not None and mark.args else 10.0
+
+    slow = sorted((i for i in items if i.get_closest_marker("slow")), key=seconds, reverse=True)
+    rest = [i for i in items if not i.get_closest_marker("slow")]
+    n = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    bins: list[list[pytest.Item]] = [[] for _ in range(n)]
+    for item in slow:
+        min(bins, key=lambda b: sum(map(seconds, b))).append(item)
+    order: list[pytest.Item] = []
+    left = len(items)
+    for k, chunk in enumerate(bins):
+        size = left // (n - k)  # the share worksteal cuts for its k-th worker
+        take = max(0, size - len(chunk))
+        order += chunk + rest[:take]
+        rest = rest[take:]
+        left -= size
+    items[:] = order + rest
 
 
 def free_port() -> int:

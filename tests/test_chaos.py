@@ -17,7 +17,7 @@ from tests.conftest import free_port
 JOB_KINDS = sorted(LEARNERS)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(55)
 def test_a_dozen_faults_under_every_kind_lose_nothing(tmp_path: Path) -> None:
     summary = run(minutes=3.0, workers=2, in_flight=2, seed=1, data_dir=tmp_path / "data",
                   port=free_port(), progress=lambda line: None, enough_faults=12)

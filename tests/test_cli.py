@@ -7,6 +7,8 @@ One `dexlab up` serves the module; the last test stops it with SIGTERM.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import re
@@ -21,15 +23,26 @@ from pathlib import Path
 import pytest
 
 from client import Client, DexlabError
+from dexlab.cli import main
 from schemas import params
 from schemas.es import EsGoal
 from schemas.jobs import JobSpec
 from tests.conftest import free_port
 
 
-def dexlab(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "dexlab", *args], capture_output=True,
-                          text=True, timeout=timeout)
+def dexlab(*args: str) -> subprocess.CompletedProcess:
+    """`dexlab ARGS` run by the command's own `main` in this process (no interpreter start-up
+    a call), reported as its process would be: exit status, standard output and error."""
+    out, err = io.StringIO(), io.StringIO()
+    code: int = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(list(args))
+        except SystemExit as exc:
+            if isinstance(exc.code, str):
+                print(exc.code, file=sys.stderr)
+            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    return subprocess.CompletedProcess(["dexlab", *args], code, out.getvalue(), err.getvalue())
 
 
 def _alive(pid: int) -> bool:
@@ -221,10 +234,9 @@ def test_schemas_command_writes_json_schemas(tmp_path: Path):
     assert "es_primitive" in json.dumps(spec) and (tmp_path / "s" / "Error.json").exists()
 
 
-@pytest.mark.slow
+@pytest.mark.slow(15)
 def test_bench_dispatch_reports_what_one_orchestrator_feeds():
-    out = dexlab("bench", "dispatch", "--workers", "1,2", "--trials", "200", "--json",
-                 timeout=240)
+    out = dexlab("bench", "dispatch", "--workers", "1,2", "--trials", "200", "--json")
     assert out.returncode == 0, out.stderr[-2000:]
     summary = json.loads(out.stdout.strip().splitlines()[-1])
     assert [r["workers"] for r in summary["runs"]] == [1, 2]

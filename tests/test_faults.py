@@ -62,7 +62,7 @@ def wait_through_outages(dx: Client, job_id: str, timeout: float) -> JobStatus:
     pytest.fail(f"job {job_id} did not finish within {timeout} s")
 
 
-@pytest.mark.slow
+@pytest.mark.slow(15)
 def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_factory):
     st = stack_factory(workers=2)
     frozen = st.procs["worker-1"]
@@ -107,7 +107,7 @@ def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_fact
         assert record["channels"]["/trials/result"] > status.trials_done + status.trials_failed
 
 
-@pytest.mark.slow
+@pytest.mark.slow(10)
 def test_store_restart_under_writes_and_lookups_loses_nothing_acknowledged(stack_factory):
     st = stack_factory(services_in_process=False, workers=1)
     stop = threading.Event()
@@ -172,7 +172,7 @@ def test_store_restart_under_writes_and_lookups_loses_nothing_acknowledged(stack
         assert_counted_once(st, dx, job.id)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(10)
 def test_router_restart_services_reconnect_by_themselves(stack_factory):
     st = stack_factory(workers=2, router_in_process=False)
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:

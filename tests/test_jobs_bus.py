@@ -81,7 +81,7 @@ def test_job_runs_submit_lease_result_done(stack_factory):
         assert_counted_once(st, dx, job.id)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(5)
 def test_two_workers_share_one_job(stack_factory):
     st = stack_factory(workers=2)
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:
@@ -117,7 +117,7 @@ def _freeze_while_holding_a_lease(st, name: str, data_dir: Path, job_id: str) ->
     pytest.fail("the worker never held a lease")
 
 
-@pytest.mark.slow
+@pytest.mark.slow(5)
 def test_worker_killed_mid_trial_is_replaced(stack_factory):
     st = stack_factory(workers=1)
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:

@@ -24,7 +24,7 @@ from schemas.keys import Keys
 from tests.test_jobs_bus import small_table
 
 
-@pytest.mark.slow
+@pytest.mark.slow(10)
 def test_lookups_flat_out_while_a_job_runs_see_no_errors(tmp_path, endpoint):
     result = run_load(tmp_path / "data", endpoint, seconds=5.0, clients=2, workers=1)
     print(result.report())
@@ -53,6 +53,7 @@ def bounded_stack(tmp_path, endpoint):
     st.stop()
 
 
+@pytest.mark.slow(15)
 def test_a_thousand_jobs_at_once_are_accepted_or_refused_and_drain(bounded_stack):
     st, orch = bounded_stack
     real = EsPrimitiveJob(goal=EsGoal(pose=(10, 0, 0, 0, 0, 0)),

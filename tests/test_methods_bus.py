@@ -44,7 +44,7 @@ def test_dmp_demonstrate_then_reproduce_through_the_bus(stack_factory):
         assert err.value.code == ErrorCode.NOT_FOUND and "missing" in str(err.value)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(10)
 def test_som_calibrate_then_novelty_explore_through_the_bus(stack_factory):
     world = PushWorld(image_width=320, image_height=240, vision_period_s=0.05)
     st = stack_factory(workers=2)

@@ -188,7 +188,7 @@ def finish(driver: subprocess.Popen, timeout: float = 300) -> JobStatus:
     return JobStatus.model_validate_json(out.strip().splitlines()[-1])
 
 
-@pytest.mark.slow
+@pytest.mark.slow(10)
 def test_a_table_job_spreads_its_trials_across_three_hosts(hosts_factory):
     hosts = hosts_factory(workers=3)
     status = finish(hosts.drive(long_table(8), workers=3))
@@ -204,7 +204,7 @@ def test_a_table_job_spreads_its_trials_across_three_hosts(hosts_factory):
     assert status.result and len(status.result["entries"]) == 4
 
 
-@pytest.mark.slow
+@pytest.mark.slow(20)
 def test_link_to_a_worker_host_cut_and_restored(hosts_factory):
     hosts = hosts_factory(workers=2)
     # null trials that take 20 ms of wall time and no CPU: the lease protocol under test is

@@ -201,6 +201,7 @@ def test_stored_primitive_ids_follow_the_shape_and_mirror_tails_stay_put():
     assert push_primitive_ids("j1.shape-0", first) == ["j1.shape-0.p0"]
 
 
+@pytest.mark.slow(15)
 def test_a_second_job_through_the_bus_extends_the_stored_shape(stack_factory, som):
     st = stack_factory(workers=1)
     with Client(connect=st.endpoint, prefix=st.prefix, timeout=10) as dx:

@@ -17,7 +17,7 @@ def python_blocks() -> list[str]:
     return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(5)
 def test_the_readme_client_example_runs(stack_factory):
     (example,) = [b for b in python_blocks() if "Client(" in b]
     st = stack_factory(workers=2, prefix="dexlab/v1")

@@ -416,7 +416,7 @@ def stop(procs: list[subprocess.Popen]) -> None:
         proc.wait(timeout=30)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(5)
 def test_services_started_one_by_one_in_any_order_run_a_job(capsys, tmp_path) -> None:
     """The README's machine A and B commands on loopback, the router started last: the
     services wait for it, then a job runs."""
@@ -438,7 +438,7 @@ def test_services_started_one_by_one_in_any_order_run_a_job(capsys, tmp_path) ->
         stop(procs)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(10)
 def test_the_secure_profile_commands_run_a_table(tmp_path: Path) -> None:
     """`dexlab secure init` for this machine, then the README's TLS commands from the
     directory holding `secure/`: the client's es_table job is learned and stored."""

@@ -33,7 +33,7 @@ def assert_png(path: Path) -> None:
     assert image is not None and min(image.shape[:2]) >= 200 and image.std() > 5, path
 
 
-@pytest.mark.slow
+@pytest.mark.slow(20)
 def test_fuentes_writes_table2_curves_optimisers_generalisation_insertion(tmp_path: Path):
     run = reproduce("fuentes", tmp_path)
     table2 = (run / "table2.md").read_text()
@@ -51,7 +51,7 @@ def test_fuentes_writes_table2_curves_optimisers_generalisation_insertion(tmp_pa
     assert "## Differences from the paper" in report and "still being tuned" not in report
 
 
-@pytest.mark.slow
+@pytest.mark.slow(15)
 def test_solak_writes_tables_i_and_ii_figure2_and_demonstrations(tmp_path: Path):
     run = reproduce("solak", tmp_path)
     report = (run / "report.md").read_text()
@@ -66,7 +66,7 @@ def test_solak_writes_tables_i_and_ii_figure2_and_demonstrations(tmp_path: Path)
         assert len(messages) > 10, demo  # the recorded virtual-frame trajectory
 
 
-@pytest.mark.slow
+@pytest.mark.slow(15)
 def test_novelty_writes_tables_1_to_3_other_shapes_and_camera_views(tmp_path: Path):
     run = reproduce("novelty", tmp_path)
     report = (run / "novelty_report.md").read_text()

@@ -220,7 +220,8 @@ def run(out_dir: Path, *, quick: bool = False) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     reps1, reps2 = (1, 1) if quick else (3, 5)
     table1, table1_ideal, table2 = conditions()
-    if quick:
+    if quick:  # no ideal-sensor column, and three of Table II's rows
+        table1_ideal = []
         table2 = [c for c in table2 if c.name in ("translate: original", "translate: goal to -1",
                                                   "rotate: original")]
     started = time.time()
@@ -272,6 +273,8 @@ def run(out_dir: Path, *, quick: bool = False) -> Path:
                      f"{_fmt(r['e_p_cm'])} | {_fmt(r['e_r_rad'])} | {beside} | {ps}/3 | "
                      f"{pi}/3 | {_fmt(pe)} | {_fmt(pr)} |")
     def lost(prefix: str) -> str:
+        if f"{prefix}:adaptive {PAPER_GAINS[0]}" not in results:
+            return "n/a (not run)"
         gains = [g for g in PAPER_GAINS if results[f"{prefix}:adaptive {g}"]["stable"] < reps1]
         return ", ".join(f"{g}" for g in gains) or "none"
 
