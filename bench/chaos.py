@@ -56,11 +56,13 @@ FINAL = ("done", "failed", "cancelled")
 
 
 class Faults:
-    """Kills, freezes and restarts the stack's processes at random until stopped."""
+    """Kills, freezes and restarts the stack's processes at random until stopped; `pace`
+    scales every wait (between faults, a process down, a process frozen)."""
 
-    def __init__(self, st: Stack, rng: random.Random) -> None:
+    def __init__(self, st: Stack, rng: random.Random, pace: float = 1.0) -> None:
         self.st = st
         self.rng = rng
+        self.pace = pace
         self.injected: Counter[str] = Counter()
         self.errors: list[str] = []
         self._stop = threading.Event()
@@ -79,19 +81,19 @@ class Faults:
             self.st.start_worker(name)
 
     def _run(self) -> None:
-        while not self._stop.wait(self.rng.uniform(1.0, 4.0)):
+        while not self._stop.wait(self.pace * self.rng.uniform(1.0, 4.0)):
             name = self.rng.choice(sorted(self.st.procs))
             proc = self.st.procs[name]
             try:
                 if self.rng.random() < 0.6:
                     proc.kill()
                     proc.wait(timeout=10)
-                    self._stop.wait(self.rng.uniform(0.2, 2.0))
+                    self._stop.wait(self.pace * self.rng.uniform(0.2, 2.0))
                     self._restart(name)
                     self.injected[f"kill {name.split('-')[0]}"] += 1
                 else:
                     proc.send_signal(signal.SIGSTOP)
-                    self._stop.wait(self.rng.uniform(0.5, 3.0))
+                    self._stop.wait(self.pace * self.rng.uniform(0.5, 3.0))
                     proc.send_signal(signal.SIGCONT)
                     self.injected[f"stop {name.split('-')[0]}"] += 1
             except Exception as exc:  # the soak reports it; it must not end the run
@@ -260,11 +262,12 @@ def check(st: Stack, dx: Client, mix: Mix, announced: set[str]) -> dict[str, Any
 
 def run(minutes: float, workers: int = 3, seed: int = 0, in_flight: int = 6,
         data_dir: Path | None = None, port: int = 17950, finish_s: float = 180.0,
-        progress: Callable[[str], None] = print, enough_faults: int = 0) -> dict[str, Any]:
+        progress: Callable[[str], None] = print, enough_faults: int = 0,
+        pace: float = 1.0) -> dict[str, Any]:
     """Run the soak; returns the summary (its `problems` empty when nothing was lost). The
     faults run for `minutes`, or, with `enough_faults`, only until that many were injected and
     a job of every kind was submitted (a test's soak: as short as the machine allows, and as
-    thorough on a slow one, within `minutes`)."""
+    thorough on a slow one, within `minutes`); `pace` < 1 brings the faults closer together."""
     rng = random.Random(seed)
     tmp = None
     if data_dir is None:
@@ -279,7 +282,7 @@ def run(minutes: float, workers: int = 3, seed: int = 0, in_flight: int = 6,
         with Client(connect=st.endpoint, prefix=st.prefix, timeout=5) as dx:
             sub = _announced(dx.session, st, announced)
             mix = Mix(dx, rng)
-            faults = Faults(st, rng).start()
+            faults = Faults(st, rng, pace).start()
             end = started + minutes * 60
             next_line = started + 60
             while time.monotonic() < end and not (
