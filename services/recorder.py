@@ -41,6 +41,7 @@ from typing import Any
 
 import zenoh
 
+from bus import undeclare_all
 from bus.shards import Shard
 from bus.throttle import Throttle
 from schemas.codec import WireError
@@ -169,8 +170,7 @@ class Recorder(TrialChecks):
 
     def stop(self) -> None:
         """Stop listening, write what was received, finish every file."""
-        for d in self._decls:
-            d.undeclare()
+        undeclare_all(self._decls)
         self._verifier.stop()
         self._asker.stop()
         self._stopping.set()

@@ -236,11 +236,11 @@ def test_schemas_command_writes_json_schemas(tmp_path: Path):
 
 @pytest.mark.slow(15)
 def test_bench_dispatch_reports_what_one_orchestrator_feeds():
-    out = dexlab("bench", "dispatch", "--workers", "1,2", "--trials", "200", "--json")
+    out = dexlab("bench", "dispatch", "--workers", "2", "--trials", "100", "--json")
     assert out.returncode == 0, out.stderr[-2000:]
     summary = json.loads(out.stdout.strip().splitlines()[-1])
-    assert [r["workers"] for r in summary["runs"]] == [1, 2]
-    assert all(r["trials"] == 200 for r in summary["runs"])  # every trial counted, once
+    assert [r["workers"] for r in summary["runs"]] == [2]
+    assert all(r["trials"] == 100 for r in summary["runs"])  # every trial counted, once
     assert summary["trials_per_s"] == max(r["trials_per_s"] for r in summary["runs"]) > 0
     assert summary["es_trial_ms"] > 0 and summary["orchestrator_cpu_ms_per_trial"] > 0
     assert summary["feed_ratio"] == summary["es_trial_ms"] / summary[

@@ -10,7 +10,7 @@ from typing import Any
 import zenoh
 from pydantic import Field, ValidationError
 
-from bus import DexlabError, payload_of, serve
+from bus import DexlabError, payload_of, serve, undeclare_all
 from bus.throttle import Throttle
 from methods.errors import LookupFailed
 from schemas.base import Wire
@@ -71,8 +71,7 @@ class StoreService:
         return self
 
     def stop(self) -> None:
-        for d in self._decls:
-            d.undeclare()
+        undeclare_all(self._decls)
         self.db.close()
         self.warn.flush()
 
