@@ -24,6 +24,7 @@ from typing import Any
 
 from bus import request_all
 from client import Client
+from dexlab.bench_es import ES_PRIMITIVE_JOBS, EsRunFigures, es_load_run
 from dexlab.stack import Stack
 from schemas.codec import encode
 from schemas.null import NullJob, NullTrialRequest
@@ -156,10 +157,46 @@ def es_trial_ms(trials: int = 200) -> float:
     return statistics.median(times) * 1e3
 
 
-def dispatch(workers: list[int], trials: int, shards: int, port: int,
-             as_json: bool) -> dict[str, Any]:
-    """Run every measurement, print a table, and return (and with `as_json` print) the
-    summary."""
+KINDS = ("null", "es_table", "es_primitive")
+
+
+def dispatch(workers: list[int], trials: int, shards: int, port: int, as_json: bool,
+             kinds: tuple[str, ...] = ("null",), warm: str = "default",
+             seconds: float = 8.0) -> list[dict[str, Any]]:
+    """Run every measurement for each of `kinds`, print a table per kind, and return (and with
+    `as_json` print, a line per kind) the summaries; one real `es_trial` and one synchronous
+    round trip are measured once, in the same run, for every kind's `feed_ratio`."""
+    per_kind: dict[str, list[Any]] = {}
+    for kind in kinds:
+        if kind == "null":
+            per_kind[kind] = _null_runs(workers, trials, shards, port)
+        else:
+            per_kind[kind] = _es_runs(kind, warm, workers, seconds, port)
+    sync_ms = sync_round_trip_ms(port + len(workers) if port else 0)
+    es_ms = es_trial_ms()
+    print(f"one trial's synchronous round trip: {sync_ms:.2f} ms")
+    print(f"one real es_trial: {es_ms:.2f} ms")
+    summaries = []
+    for kind, runs in per_kind.items():
+        best = max(runs, key=lambda r: r.trials_per_s)
+        cpu = best.orchestrator_cpu_ms_per_trial
+        summaries.append({
+            "kind": kind, "warm": warm if kind == "es_table" else None,
+            "workers": "null" if kind == "null" else "stand-in (no simulation)",
+            "shards": shards if kind == "null" else 1, "trials_per_s": best.trials_per_s,
+            "orchestrator_cpu_ms_per_trial": cpu, "es_trial_ms": es_ms,
+            "feed_ratio": es_ms / cpu, "sync_round_trip_ms": sync_ms,
+            "runs": [r.__dict__ for r in runs]})
+        print(f"{kind}: feed ratio (one real es_trial / the orchestrator's CPU per {kind} "
+              f"trial): {es_ms / cpu:.1f}")
+    if as_json:
+        for summary in summaries:
+            print(json.dumps(summary))
+    return summaries
+
+
+def _null_runs(workers: list[int], trials: int, shards: int, port: int) -> list[RunFigures]:
+    """The null kind's load runs, a table row each."""
     runs = []
     print(f"dispatch with {shards} orchestrator shard(s), null workers, {trials} trials a run",
           flush=True)
@@ -171,17 +208,22 @@ def dispatch(workers: list[int], trials: int, shards: int, port: int,
         print(f"{r.workers:>7} {r.trials_per_s:>9.0f} {r.orchestrator_cpu_ms_per_trial:>13.3f} "
               f"{r.router_cpu_ms_per_trial:>7.3f} {r.recorder_cpu_ms_per_trial:>8.3f} "
               f"{r.lease_p50_ms:>9.2f} {r.lease_p99_ms:>7.2f}", flush=True)
-    sync_ms = sync_round_trip_ms(port + len(workers) if port else 0)
-    es_ms = es_trial_ms()
-    best = max(runs, key=lambda r: r.trials_per_s)
-    cpu = best.orchestrator_cpu_ms_per_trial
-    summary = {"shards": shards, "trials_per_s": best.trials_per_s,
-               "orchestrator_cpu_ms_per_trial": cpu, "es_trial_ms": es_ms,
-               "feed_ratio": es_ms / cpu, "sync_round_trip_ms": sync_ms,
-               "runs": [r.__dict__ for r in runs]}
-    print(f"one trial's synchronous round trip: {sync_ms:.2f} ms")
-    print(f"one real es_trial: {es_ms:.2f} ms; feed ratio (es_trial / orchestrator CPU per "
-          f"trial): {es_ms / cpu:.1f}")
-    if as_json:
-        print(json.dumps(summary))
-    return summary
+    return runs
+
+
+def _es_runs(kind: str, warm: str, workers: list[int], seconds: float, port: int
+             ) -> list[EsRunFigures]:
+    """An ES kind's timed windows on stand-in workers, a table row each."""
+    what = (f"an 8 x 8 es_table, warm start {warm}" if kind == "es_table"
+            else f"{ES_PRIMITIVE_JOBS} es_primitive jobs")
+    print(f"dispatch of {what}: the real learner, stand-in workers (no simulation), "
+          f"{seconds:g} s windows", flush=True)
+    print(f"{'workers':>7} {'trials/s':>9} {'orch ms/trial':>13}", flush=True)
+    runs = []
+    for i, n in enumerate(workers):
+        r = es_load_run(kind, warm if kind == "es_table" else "-", n, seconds,
+                        _endpoint(port + 100 + i if port else 0))
+        runs.append(r)
+        print(f"{r.workers:>7} {r.trials_per_s:>9.0f} {r.orchestrator_cpu_ms_per_trial:>13.3f}",
+              flush=True)
+    return runs

@@ -236,15 +236,24 @@ def test_schemas_command_writes_json_schemas(tmp_path: Path):
 
 @pytest.mark.slow(15)
 def test_bench_dispatch_reports_what_one_orchestrator_feeds():
-    out = dexlab("bench", "dispatch", "--workers", "2", "--trials", "100", "--json")
+    out = dexlab("bench", "dispatch", "--kind", "null,es_primitive", "--workers", "2",
+                 "--trials", "100", "--seconds", "1", "--json")
     assert out.returncode == 0, out.stderr[-2000:]
-    summary = json.loads(out.stdout.strip().splitlines()[-1])
-    assert [r["workers"] for r in summary["runs"]] == [2]
-    assert all(r["trials"] == 100 for r in summary["runs"])  # every trial counted, once
-    assert summary["trials_per_s"] == max(r["trials_per_s"] for r in summary["runs"]) > 0
-    assert summary["es_trial_ms"] > 0 and summary["orchestrator_cpu_ms_per_trial"] > 0
-    assert summary["feed_ratio"] == summary["es_trial_ms"] / summary[
-        "orchestrator_cpu_ms_per_trial"]
+    null, es = (json.loads(line) for line in out.stdout.strip().splitlines()[-2:])
+    assert (null["kind"], null["workers"]) == ("null", "null")
+    assert [r["workers"] for r in null["runs"]] == [2]
+    assert all(r["trials"] == 100 for r in null["runs"])  # every trial counted, once
+    assert (es["kind"], es["workers"]) == ("es_primitive", "stand-in (no simulation)")
+    assert es["runs"][0]["trials"] > 0  # the real learner asked and was told in the window
+    for summary in (null, es):
+        assert summary["trials_per_s"] == max(r["trials_per_s"] for r in summary["runs"]) > 0
+        assert summary["es_trial_ms"] > 0 and summary["orchestrator_cpu_ms_per_trial"] > 0
+        assert summary["feed_ratio"] == summary["es_trial_ms"] / summary[
+            "orchestrator_cpu_ms_per_trial"]
+    assert null["es_trial_ms"] == es["es_trial_ms"]  # one real trial's time, for every kind
+    unknown = dexlab("bench", "dispatch", "--kind", "es_tabel")
+    assert unknown.returncode == 2 and unknown.stderr.splitlines() == [
+        "dexlab: --kind es_tabel: not one of null, es_table, es_primitive"]
 
 
 def test_check_runs_a_kinds_contract_and_names_an_unknown_kind():

@@ -10,7 +10,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from dexlab.commands.common import dashboard_listen
+from dexlab.commands.common import UsageError, dashboard_listen
 
 
 def run_dir(base: Path) -> Path:
@@ -34,10 +34,14 @@ def cmd_demo(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    from dexlab.bench import dispatch
+    from dexlab.bench import KINDS, dispatch
 
+    kinds = tuple(args.kind.split(","))
+    unknown = [k for k in kinds if k not in KINDS]
+    if unknown:
+        raise UsageError(f"--kind {unknown[0]}: not one of {', '.join(KINDS)}")
     dispatch([int(n) for n in args.workers.split(",")], args.trials, args.shards, args.port,
-             args.json)
+             args.json, kinds=kinds, warm=args.warm, seconds=args.seconds)
 
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
@@ -67,7 +71,14 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--shards", type=int, default=1, help="orchestrator shards")
     p.add_argument("--port", type=int, default=0,
                    help="first router port of the runs' stacks (default: free ports)")
-    p.add_argument("--json", action="store_true", help="end with one JSON line of the summary")
+    p.add_argument("--kind", default="null", help="job kinds, comma-separated: null (null "
+                   "workers), es_table, es_primitive (the real learner, stand-in workers that "
+                   "answer at once)")
+    p.add_argument("--warm", default="default", choices=["default", "off", "neighbours"],
+                   help="es_table's warm start (default: the spec's own, neighbours)")
+    p.add_argument("--seconds", type=float, default=8.0,
+                   help="each ES run's timed window (after a warm-up)")
+    p.add_argument("--json", action="store_true", help="end with one JSON line per kind")
     p.set_defaults(fn=cmd_bench)
     p = sub.add_parser("reproduce", help="reproduce a paper's experiments in simulation")
     p.add_argument("paper", choices=["fuentes", "solak", "novelty"])
