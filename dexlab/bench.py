@@ -12,7 +12,6 @@ figures from one machine.
 from __future__ import annotations
 
 import json
-import os
 import socket
 import statistics
 import tempfile
@@ -25,19 +24,12 @@ from typing import Any
 from bus import request_all
 from client import Client
 from dexlab.bench_es import ES_PRIMITIVE_JOBS, EsRunFigures, es_load_run
+from dexlab.proc_cpu import cpu_s
 from dexlab.stack import Stack
 from schemas.codec import encode
 from schemas.null import NullJob, NullTrialRequest
 from schemas.trials import LeaseReply, LeaseRequest, TrialOutcome, TrialOutcomes
 from workers.executors.null import NullExecutor
-
-TICK_S = os.sysconf("SC_CLK_TCK")
-
-
-def cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a process so far (from /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK_S
 
 
 @dataclass

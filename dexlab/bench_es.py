@@ -104,7 +104,7 @@ def es_load_run(kind: str, warm: str, workers: int, seconds: float, endpoint: st
     """Counted trials/s and the orchestrator's CPU per counted trial of `kind` jobs fed by
     `workers` stand-ins, over a window of `seconds`."""
     from client import Client
-    from dexlab.bench import cpu_s
+    from dexlab.proc_cpu import cpu_s
     from dexlab.stack import Stack
 
     with tempfile.TemporaryDirectory() as d, Stack(
