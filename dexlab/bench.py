@@ -24,6 +24,7 @@ from typing import Any
 from bus import request_all
 from client import Client
 from dexlab.bench_es import ES_PRIMITIVE_JOBS, EsRunFigures, es_load_run
+from dexlab.bench_sim import SimRunFigures, sim_run
 from dexlab.proc_cpu import cpu_s
 from dexlab.stack import Stack
 from schemas.codec import encode
@@ -218,4 +219,25 @@ def _es_runs(kind: str, warm: str, workers: list[int], seconds: float, port: int
         runs.append(r)
         print(f"{r.workers:>7} {r.trials_per_s:>9.0f} {r.orchestrator_cpu_ms_per_trial:>13.3f}",
               flush=True)
+    return runs
+
+
+def simulate(workers: list[int], trial_ms: float, shards: int, seconds: float,
+             as_json: bool) -> list[SimRunFigures]:
+    """Simulated workers (no simulation: sleeps) against 1 shard and `shards`: a row per run,
+    with the ideal rate and the busiest process; with `as_json` a JSON line per run."""
+    print(f"simulated workers (null trials of {trial_ms:g} ms, no simulation), "
+          f"{seconds:g} s windows", flush=True)
+    print(f"{'workers':>7} {'shards':>6} {'trials/s':>9} {'ideal':>7} {'of ideal':>8} "
+          f"{'cores busy':>10}  saturates first (orchestrator's CPU share)", flush=True)
+    runs = []
+    for n_shards in sorted({1, shards}):
+        for n in workers:
+            r = sim_run(n, trial_ms, n_shards, seconds, _endpoint(0))
+            runs.append(r)
+            print(f"{r.workers:>7} {r.shards:>6} {r.trials_per_s:>9.0f} {r.ideal_per_s:>7.0f} "
+                  f"{r.efficiency:>8.1%} {r.cores_busy:>5.2f} of {r.cores:<2}  {r.saturating} "
+                  f"({r.cpu_share['orchestrator']:.2f})", flush=True)
+            if as_json:
+                print(json.dumps(r.__dict__), flush=True)
     return runs

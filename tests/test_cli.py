@@ -256,6 +256,20 @@ def test_bench_dispatch_reports_what_one_orchestrator_feeds():
         "dexlab: --kind es_tabel: not one of null, es_table, es_primitive"]
 
 
+@pytest.mark.slow(10)
+def test_bench_dispatch_simulates_workers_against_the_ideal_rate():
+    out = dexlab("bench", "dispatch", "--sim-workers", "8", "--trial-ms", "50", "--seconds",
+                 "1", "--json")
+    assert out.returncode == 0, out.stderr[-2000:]
+    (run,) = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]
+    assert (run["workers"], run["trial_ms"], run["shards"]) == (8, 50.0, 1)
+    assert run["ideal_per_s"] == 8 * 1000 / 50
+    assert run["trials_per_s"] > 0 and run["efficiency"] == run["trials_per_s"] / 160
+    assert set(run["cpu_share"]) >= {"orchestrator", "router", "recorder", "simulated workers"}
+    assert run["cores_busy"] >= max(run["cpu_share"].values())  # every process, together
+    assert run["saturating"] in {*run["cpu_share"], f"the machine ({run['cores']} cores)"}
+
+
 def test_check_runs_a_kinds_contract_and_names_an_unknown_kind():
     """`dexlab check` runs the contract tests' checks on one kind: a line per check, exit 0."""
     learner = dexlab("check", "learner", "null")

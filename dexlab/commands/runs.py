@@ -40,6 +40,12 @@ def cmd_bench(args: argparse.Namespace) -> None:
     unknown = [k for k in kinds if k not in KINDS]
     if unknown:
         raise UsageError(f"--kind {unknown[0]}: not one of {', '.join(KINDS)}")
+    if args.sim_workers:
+        from dexlab.bench import simulate
+
+        simulate([int(n) for n in args.sim_workers.split(",")], args.trial_ms, args.shards,
+                 args.seconds, args.json)
+        return
     dispatch([int(n) for n in args.workers.split(",")], args.trials, args.shards, args.port,
              args.json, kinds=kinds, warm=args.warm, seconds=args.seconds)
 
@@ -78,7 +84,12 @@ def add_parsers(sub: Any) -> None:
                    help="es_table's warm start (default: the spec's own, neighbours)")
     p.add_argument("--seconds", type=float, default=8.0,
                    help="each ES run's timed window (after a warm-up)")
-    p.add_argument("--json", action="store_true", help="end with one JSON line per kind")
+    p.add_argument("--sim-workers", default=None, metavar="N[,N...]",
+                   help="instead: N simulated workers (null trials of --trial-ms, 64 a process) "
+                        "against 1 shard and --shards, against the ideal N x 1000 / T")
+    p.add_argument("--trial-ms", type=float, default=100.0,
+                   help="a simulated worker's trial time (default 100 ms)")
+    p.add_argument("--json", action="store_true", help="end with one JSON line per kind or run")
     p.set_defaults(fn=cmd_bench)
     p = sub.add_parser("reproduce", help="reproduce a paper's experiments in simulation")
     p.add_argument("paper", choices=["fuentes", "solak", "novelty"])
