@@ -178,10 +178,12 @@ def dispatch(workers: list[int], trials: int, shards: int, port: int, as_json: b
             "workers": "null" if kind == "null" else "stand-in (no simulation)",
             "shards": shards if kind == "null" else 1, "trials_per_s": best.trials_per_s,
             "orchestrator_cpu_ms_per_trial": cpu, "es_trial_ms": es_ms,
-            "feed_ratio": es_ms / cpu, "sync_round_trip_ms": sync_ms,
+            "feed_ratio": es_ms / cpu if cpu > 0 else None, "sync_round_trip_ms": sync_ms,
             "runs": [r.__dict__ for r in runs]})
         print(f"{kind}: feed ratio (one real es_trial / the orchestrator's CPU per {kind} "
-              f"trial): {es_ms / cpu:.1f}")
+              "trial): " + (f"{es_ms / cpu:.1f}" if cpu > 0 else
+                            "not measured (the run used less CPU than /proc can count: "
+                            "give it more --trials)"))
     if as_json:
         for summary in summaries:
             print(json.dumps(summary))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +32,18 @@ ES_PRIMITIVE_JOBS = 32
 """Concurrent es_primitive jobs of one run: enough generations in flight to keep 8 stand-ins
 leasing."""
 WARM_UP_S = 1.5
+MIN_TRIALS = 100
+MIN_CPU_S = 0.1
+"""A window lasts `--seconds` and on until it counted this many trials and this much of the
+orchestrator's CPU (ten clock ticks), so a slow machine's figure is as readable."""
+
+
+def until(ready: Callable[[], bool], timeout: float) -> None:
+    """Poll `ready` every 0.1 s until it holds or `timeout` s pass (a figure is then taken as
+    it is)."""
+    deadline = time.monotonic() + timeout
+    while not ready() and time.monotonic() < deadline:
+        time.sleep(0.1)
 
 
 @dataclass
@@ -119,14 +132,16 @@ def es_load_run(kind: str, warm: str, workers: int, seconds: float, endpoint: st
         try:
             st.wait_ready(timeout=60, workers=workers)
             jobs = [dx.submit(spec) for spec in _specs(kind, warm)]
-            time.sleep(WARM_UP_S)
             orch = st.procs["orchestrator"].pid
 
             def counted() -> int:
                 return sum(s.trials_done + s.trials_failed for s in (j.status() for j in jobs))
 
+            time.sleep(WARM_UP_S)
+            until(lambda: counted() > 0, 60.0)  # trials flow before the window opens
             c0, n0, t0 = cpu_s(orch), counted(), time.perf_counter()
-            time.sleep(seconds)
+            time.sleep(seconds)  # then on until the window holds a readable amount
+            until(lambda: counted() - n0 >= MIN_TRIALS and cpu_s(orch) - c0 >= MIN_CPU_S, 60.0)
             c1, n1, t1 = cpu_s(orch), counted(), time.perf_counter()
             for job in jobs:
                 job.cancel()

@@ -19,6 +19,7 @@ from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
+from dexlab.bench_es import until
 from schemas.null import NullJob
 
 PER_PROCESS = 64
@@ -138,13 +139,15 @@ def sim_run(workers: int, trial_ms: float, shards: int, seconds: float, endpoint
             st.wait_ready(timeout=120, workers=workers)
             jobs = [dx.submit(NullJob(trials=max(1, total // jobs_n), width=width, lease_s=60))
                     for _ in range(jobs_n)]
-            time.sleep(WARM_UP_S)
-            pids = {name: [p.pid for n, p in st.procs.items() if n.startswith(name)]
-                    for name in ("orchestrator", "router", "recorder", "store")}
-            pids["simulated workers"] = [p.pid for p in procs if p.pid is not None]
 
             def counted() -> int:
                 return sum(s.trials_done + s.trials_failed for s in (j.status() for j in jobs))
+
+            time.sleep(WARM_UP_S)
+            until(lambda: counted() > 0, 60.0)  # trials flow before the window opens
+            pids = {name: [p.pid for n, p in st.procs.items() if n.startswith(name)]
+                    for name in ("orchestrator", "router", "recorder", "store")}
+            pids["simulated workers"] = [p.pid for p in procs if p.pid is not None]
 
             c0 = {n: [cpu_s(p) for p in ps] for n, ps in pids.items()}
             n0, t0 = counted(), time.perf_counter()

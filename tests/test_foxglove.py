@@ -278,7 +278,9 @@ def test_dexlab_watch_streams_a_running_job_to_a_foxglove_client(stack, dx):
     try:
         line = watch.stdout.readline().decode()
         assert f"ws://127.0.0.1:{port}" in line, watch.stderr.read().decode()
-        log_time, payload = asyncio.run(first_message(port, "/world/transforms", 20))
+        # a bound on a hang, not a timing: the first recorded trial comes after the watch
+        # process, the worker's first scene and a grasp, 13-15 s on a busy 2-core machine
+        log_time, payload = asyncio.run(first_message(port, "/world/transforms", 120))
         assert log_time > 0 and b"object" in payload  # a frame of the hand's trial
     finally:
         job.cancel()
