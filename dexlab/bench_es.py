@@ -123,7 +123,7 @@ def es_load_run(kind: str, warm: str, workers: int, seconds: float, endpoint: st
     with tempfile.TemporaryDirectory() as d, Stack(
             Path(d), endpoint, workers=0, router_in_process=False) as st, \
             Client(connect=endpoint, timeout=30) as dx:
-        stop_at = time.time() + WARM_UP_S + seconds + 5
+        stop_at = time.time() + WARM_UP_S + seconds + 150  # stopped sooner, once measured
         ctx = mp.get_context("spawn")  # a forked zenoh session does not work
         procs = [ctx.Process(target=stand_in_worker, args=(endpoint, st.prefix, f"stand-in-{i}",
                                                             stop_at)) for i in range(workers)]
@@ -147,9 +147,8 @@ def es_load_run(kind: str, warm: str, workers: int, seconds: float, endpoint: st
                 job.cancel()
         finally:
             for p in procs:
-                p.join(timeout=stop_at - time.time() + 10)
-                if p.is_alive():
-                    p.kill()
+                p.kill()
+                p.join(timeout=10)
     trials = n1 - n0
     return EsRunFigures(kind=kind, warm=warm, workers=workers, trials=trials,
                         trials_per_s=trials / (t1 - t0),

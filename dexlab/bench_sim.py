@@ -127,7 +127,7 @@ def sim_run(workers: int, trial_ms: float, shards: int, seconds: float, endpoint
     with tempfile.TemporaryDirectory() as d, Stack(
             Path(d), endpoint, workers=0, orchestrators=shards, router_in_process=False) as st, \
             Client(connect=endpoint, timeout=30) as dx:
-        stop_at = time.time() + WARM_UP_S + seconds + 60
+        stop_at = time.time() + WARM_UP_S + seconds + 180  # stopped sooner, once measured
         ctx = mp.get_context("spawn")  # a forked zenoh session does not work
         names = [f"sim-{i}" for i in range(workers)]
         procs = [ctx.Process(target=_sim_process, args=(

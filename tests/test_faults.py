@@ -16,6 +16,7 @@ import pytest
 
 from bus import request
 from client import Client, DexlabError
+from dexlab.stack import Stack
 from schemas.codec import decode
 from schemas.es import EsTableJob
 from schemas.es_lookup import EsLookupQuery
@@ -62,6 +63,20 @@ def wait_through_outages(dx: Client, job_id: str, timeout: float) -> JobStatus:
     pytest.fail(f"job {job_id} did not finish within {timeout} s")
 
 
+def freeze_holding_a_lease(st: Stack, job_id: str, mark: str) -> set[tuple[str, int]]:
+    """SIGSTOP worker-1 at a moment it holds leases of the job; those (trial, attempt)s."""
+    for _ in range(300):
+        st.kill("worker-1", signal.SIGSTOP)
+        time.sleep(0.03)
+        held = {(r[0], r[2]) for r in trial_rows(st.data_dir, job_id)
+                if r[1] == "pending" and mark in (r[3] or "")}
+        if held:
+            return held  # the batch it holds (one running, the rest queued)
+        st.kill("worker-1", signal.SIGCONT)
+        time.sleep(0.01)
+    pytest.fail("worker-1 never held a lease")
+
+
 @pytest.mark.slow(15)
 def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_factory):
     st = stack_factory(workers=2)
@@ -70,34 +85,32 @@ def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_fact
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:
         job = dx.submit(long_table(40, lease_s=1.5))
         until(lambda: job.status().trials_done >= 4, 60, "the job never started")
-        for _ in range(300):  # freeze worker-1 at a moment it holds a lease
-            st.kill("worker-1", signal.SIGSTOP)
-            time.sleep(0.03)
-            held = [r for r in trial_rows(st.data_dir, job.id)
-                    if r[1] == "pending" and mark in (r[3] or "")]
-            if held:
-                break
-            st.kill("worker-1", signal.SIGCONT)
-            time.sleep(0.01)
-        else:
-            pytest.fail("worker-1 never held a lease")
-        held_ids = {r[0] for r in held}  # the batch it holds (one running, the rest queued)
+        held: set[tuple[str, int]] = set()  # (trial id, attempt) the frozen worker held
         late: list[TrialOutcome] = []
         sub = dx.session.declare_subscriber(
             dx.keys.trial_results(job.id),
             lambda s: late.extend(o for o in decode(TrialOutcomes, s.payload.to_bytes()).outcomes
-                                  if o.trial_id in held_ids and mark in o.worker_id))
-        time.sleep(3.5)  # past the 1.5 s lease, short of zenoh's own link lease
-        st.kill("worker-1", signal.SIGCONT)
-        until(lambda: bool(late), 20, "the frozen worker's result never arrived")
+                                  if (o.trial_id, o.attempt) in held and mark in o.worker_id))
+        # Frozen while its lease reply was still on the wire, a worker never runs those trials
+        # (its query timed out meanwhile): that is a fault lost cleanly, and it freezes again.
+        for _freeze in range(3):
+            held.update(freeze_holding_a_lease(st, job.id, mark))
+            time.sleep(3.5)  # past the 1.5 s lease, short of zenoh's own link lease
+            st.kill("worker-1", signal.SIGCONT)
+            deadline = time.monotonic() + 20
+            while not late and time.monotonic() < deadline:
+                time.sleep(0.05)
+            if late:
+                break
+        else:
+            pytest.fail("the frozen worker's result never arrived after 3 freezes")
         sub.undeclare()
         status = job.wait(timeout=120)
         assert status.state == JobState.DONE, status.error
-        assert late[0].attempt == 1
         rows = {r[0]: r for r in trial_rows(st.data_dir, job.id)}
         for o in late:
             row = rows[o.trial_id]
-            assert row[1] == "done" and row[2] >= 2  # re-issued, then counted ...
+            assert row[1] == "done" and row[2] > o.attempt  # re-issued, then counted ...
             assert mark not in row[3]  # ... from the other worker, not the late one
         assert_counted_once(st, dx, job.id)
         path = st.data_dir / "records" / f"{job.id}.mcap"
