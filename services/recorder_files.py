@@ -102,8 +102,9 @@ class SegmentFiles:
 
     def close(self, job_id: str) -> None:
         """Finish a job's open file (with its outcome, once it ended); it is closed even when
-        finishing fails (a full disk)."""
-        seg = self.by_job.pop(job_id)
+        finishing fails (a full disk). It counts as open until it is closed, so a reader that
+        sees no open file finds every file finished."""
+        seg = self.by_job[job_id]
         try:
             final = self.outcomes.pop(job_id, None)
             if final is not None:
@@ -114,6 +115,8 @@ class SegmentFiles:
             self._lost(f"finishing {seg.path}", job_id)
             with suppress(OSError):
                 seg.file.close()
+        finally:
+            del self.by_job[job_id]
 
     def flush(self, now: float, idle_s: float) -> None:
         """Finish the files idle for `idle_s`; write out the others' open chunks."""
