@@ -14,9 +14,11 @@ from __future__ import annotations
 import multiprocessing as mp
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from schemas.es import (
     EsGoal,
@@ -36,6 +38,27 @@ MIN_TRIALS = 100
 MIN_CPU_S = 0.1
 """A window lasts `--seconds` and on until it counted this many trials and this much of the
 orchestrator's CPU (ten clock ticks), so a slow machine's figure is as readable."""
+
+
+@contextmanager
+def spawned(target: Callable[..., None], args: list[tuple[Any, ...]]) -> Iterator[list[Any]]:
+    """A process of `target` for each argument tuple, spawned (a forked zenoh session does not
+    work) and killed on leaving: stand-ins run until their measurement is taken."""
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=target, args=a) for a in args]
+    for p in procs:
+        p.start()
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            p.kill()
+            p.join(timeout=10)
+
+
+def counted(jobs: list[Any]) -> int:
+    """Trials the jobs have counted so far, done or failed."""
+    return sum(s.trials_done + s.trials_failed for s in (j.status() for j in jobs))
 
 
 def until(ready: Callable[[], bool], timeout: float) -> None:
@@ -123,32 +146,21 @@ def es_load_run(kind: str, warm: str, workers: int, seconds: float, endpoint: st
     with tempfile.TemporaryDirectory() as d, Stack(
             Path(d), endpoint, workers=0, router_in_process=False) as st, \
             Client(connect=endpoint, timeout=30) as dx:
-        stop_at = time.time() + WARM_UP_S + seconds + 150  # stopped sooner, once measured
-        ctx = mp.get_context("spawn")  # a forked zenoh session does not work
-        procs = [ctx.Process(target=stand_in_worker, args=(endpoint, st.prefix, f"stand-in-{i}",
-                                                            stop_at)) for i in range(workers)]
-        for p in procs:
-            p.start()
-        try:
+        stop_at = time.time() + WARM_UP_S + seconds + 150  # killed sooner, once measured
+        with spawned(stand_in_worker, [(endpoint, st.prefix, f"stand-in-{i}", stop_at)
+                                       for i in range(workers)]):
             st.wait_ready(timeout=60, workers=workers)
             jobs = [dx.submit(spec) for spec in _specs(kind, warm)]
             orch = st.procs["orchestrator"].pid
-
-            def counted() -> int:
-                return sum(s.trials_done + s.trials_failed for s in (j.status() for j in jobs))
-
             time.sleep(WARM_UP_S)
-            until(lambda: counted() > 0, 60.0)  # trials flow before the window opens
-            c0, n0, t0 = cpu_s(orch), counted(), time.perf_counter()
+            until(lambda: counted(jobs) > 0, 60.0)  # trials flow before the window opens
+            c0, n0, t0 = cpu_s(orch), counted(jobs), time.perf_counter()
             time.sleep(seconds)  # then on until the window holds a readable amount
-            until(lambda: counted() - n0 >= MIN_TRIALS and cpu_s(orch) - c0 >= MIN_CPU_S, 60.0)
-            c1, n1, t1 = cpu_s(orch), counted(), time.perf_counter()
+            until(lambda: counted(jobs) - n0 >= MIN_TRIALS and cpu_s(orch) - c0 >= MIN_CPU_S,
+                  60.0)
+            c1, n1, t1 = cpu_s(orch), counted(jobs), time.perf_counter()
             for job in jobs:
                 job.cancel()
-        finally:
-            for p in procs:
-                p.kill()
-                p.join(timeout=10)
     trials = n1 - n0
     return EsRunFigures(kind=kind, warm=warm, workers=workers, trials=trials,
                         trials_per_s=trials / (t1 - t0),

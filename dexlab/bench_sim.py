@@ -10,7 +10,6 @@ a whole core) of each process, so the one that saturates first is named.
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
 import tempfile
 import threading
@@ -19,7 +18,7 @@ from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
-from dexlab.bench_es import until
+from dexlab.bench_es import counted, spawned, until
 from schemas.null import NullJob
 
 PER_PROCESS = 64
@@ -127,39 +126,26 @@ def sim_run(workers: int, trial_ms: float, shards: int, seconds: float, endpoint
     with tempfile.TemporaryDirectory() as d, Stack(
             Path(d), endpoint, workers=0, orchestrators=shards, router_in_process=False) as st, \
             Client(connect=endpoint, timeout=30) as dx:
-        stop_at = time.time() + WARM_UP_S + seconds + 180  # stopped sooner, once measured
-        ctx = mp.get_context("spawn")  # a forked zenoh session does not work
+        stop_at = time.time() + WARM_UP_S + seconds + 180  # killed sooner, once measured
         names = [f"sim-{i}" for i in range(workers)]
-        procs = [ctx.Process(target=_sim_process, args=(
-            endpoint, st.prefix, names[k:k + PER_PROCESS], trial_ms, credit, stop_at))
-            for k in range(0, workers, PER_PROCESS)]
-        for p in procs:
-            p.start()
-        try:
+        with spawned(_sim_process, [(endpoint, st.prefix, names[k:k + PER_PROCESS], trial_ms,
+                                     credit, stop_at)
+                                    for k in range(0, workers, PER_PROCESS)]) as procs:
             st.wait_ready(timeout=120, workers=workers)
             jobs = [dx.submit(NullJob(trials=max(1, total // jobs_n), width=width, lease_s=60))
                     for _ in range(jobs_n)]
-
-            def counted() -> int:
-                return sum(s.trials_done + s.trials_failed for s in (j.status() for j in jobs))
-
             time.sleep(WARM_UP_S)
-            until(lambda: counted() > 0, 60.0)  # trials flow before the window opens
+            until(lambda: counted(jobs) > 0, 60.0)  # trials flow before the window opens
             pids = {name: [p.pid for n, p in st.procs.items() if n.startswith(name)]
                     for name in ("orchestrator", "router", "recorder", "store")}
             pids["simulated workers"] = [p.pid for p in procs if p.pid is not None]
-
             c0 = {n: [cpu_s(p) for p in ps] for n, ps in pids.items()}
-            n0, t0 = counted(), time.perf_counter()
+            n0, t0 = counted(jobs), time.perf_counter()
             time.sleep(seconds)
             c1 = {n: [cpu_s(p) for p in ps] for n, ps in pids.items()}
-            n1, t1 = counted(), time.perf_counter()
+            n1, t1 = counted(jobs), time.perf_counter()
             for job in jobs:
                 job.cancel()
-        finally:
-            for p in procs:
-                p.kill()
-                p.join(timeout=10)
     wall = t1 - t0
     share = {n: max((b - a) / wall for a, b in zip(c0[n], c1[n], strict=True))
              for n in pids if pids[n]}
