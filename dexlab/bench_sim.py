@@ -18,7 +18,7 @@ from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
-from dexlab.bench_es import counted, spawned, until
+from dexlab.bench_es import MIN_TRIALS, counted, spawned, until
 from schemas.null import NullJob
 
 PER_PROCESS = 64
@@ -141,7 +141,8 @@ def sim_run(workers: int, trial_ms: float, shards: int, seconds: float, endpoint
             pids["simulated workers"] = [p.pid for p in procs if p.pid is not None]
             c0 = {n: [cpu_s(p) for p in ps] for n, ps in pids.items()}
             n0, t0 = counted(jobs), time.perf_counter()
-            time.sleep(seconds)
+            time.sleep(seconds)  # then on until the window holds a readable amount
+            until(lambda: counted(jobs) - n0 >= MIN_TRIALS, 60.0)
             c1 = {n: [cpu_s(p) for p in ps] for n, ps in pids.items()}
             n1, t1 = counted(jobs), time.perf_counter()
             for job in jobs:

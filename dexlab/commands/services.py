@@ -46,12 +46,12 @@ def cmd_service(args: argparse.Namespace) -> None:
     elif name in ROLES:
         from bus.shards import Shard
 
-        shard = Shard.parse(args.shard) if name != "store" else Shard()
-        linger = args.linger_ms / 1000.0 if name == "recorder" else None
+        recorder = ({"max_open": args.max_open, "linger_s": args.linger_ms / 1000.0}
+                    if name == "recorder" else {})
         run_until_signal(name, ServiceArgs(
             connect=endpoints(args), data_dir=args.data, prefix=args.prefix,
-            config_file=args.config, shard=shard,
-            max_open=args.max_open if name == "recorder" else 256, linger_s=linger))
+            config_file=args.config, shard=Shard() if name == "store" else Shard.parse(args.shard),
+            **recorder))
     elif name == "worker":
         from workers.runtime import main as worker_main
 
