@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
-from orchestrator.learners import Learner
+from orchestrator.learners import Learner, PartedLearner
 from schemas.jobs import JobEvent
 
 
@@ -23,5 +24,13 @@ class ActiveJob:
     consecutive_failures: int = 0
     finishing: bool = False
     parts_synced: bool = False  # the stored checkpoint parts match the learner's last write
-    held_event: JobEvent | None = None  # a progress event waiting for its turn
+    log_ends: dict[int, int] = field(default_factory=dict)
+    """Each checkpoint log's length as written (where its next value goes)."""
+    held_event: Callable[[], JobEvent] | None = None
+    """A progress event waiting for its turn (made when it is published)."""
+    parted: bool = field(init=False)
+    """Its learner checkpoints in parts (asked once: a protocol check costs 10 us a call)."""
+
+    def __post_init__(self) -> None:
+        self.parted = isinstance(self.learner, PartedLearner)
     progress_at: float = 0.0  # when its last progress event was published (monotonic)

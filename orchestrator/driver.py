@@ -22,14 +22,14 @@ import traceback
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import zenoh
 
 from bus import DexlabError, trace
 from bus.throttle import Throttle
 from orchestrator.active import ActiveJob
-from orchestrator.jobdb import JobDB, JobRow
+from orchestrator.jobdb import JobDB, JobRow, Writes, dumps
 from orchestrator.learners import LEARNERS, Learner, PartedLearner
 from orchestrator.learners.base import FailingLearner
 from orchestrator.liveness import Liveness
@@ -261,19 +261,20 @@ class JobDriver:
             with self.db.transaction() as c:
                 if first is not None:
                     first(c)
-                rows: list[tuple[str, str | None, str | None, str, str]] = []
+                w = Writes()
                 for job_id, items in by_job.items():
                     job = self.active.get(job_id)
                     if job is None:
                         continue
-                    rows += [("failed" if r is None else "done", w, e, job_id, t)
-                             for t, r, e, w in items]
-                    if self._tell(c, job, items):
+                    w.concluded += [("failed" if r is None else "done", wk, e, job_id, t)
+                                    for t, r, e, wk in items]
+                    if self._tell(w, job, items):
                         trace.mark("orchestrator.told")
-                        self._pump(c, job)
-                if granted:  # after the pumps: their new trials are leased before this write
-                    self.db.record_leases(c, [(a, w, j, t) for j, t, a, w in granted])
-                self.db.conclude_trials(c, rows)
+                        self._pump(c, w, job)
+                # the granted leases include the pumps' new trials: written after them
+                w.leases += [(a, wk, j, t) for j, t, a, wk in granted]
+                self.publisher.trials(w.issued)
+                self.db.write(c, w)
         except sqlite3.Error as exc:
             self._roll_back(list(by_job), mark, granted, exc)
             return f"{type(exc).__name__}: {exc}"
@@ -304,7 +305,7 @@ class JobDriver:
             except sqlite3.Error as again:  # reads fail too: the job resumes on restart
                 log.error("could not reload job %s (%s); it resumes on restart", job_id, again)
 
-    def _tell(self, c: Any, job: ActiveJob, items: list[Concluded]) -> bool:
+    def _tell(self, w: Writes, job: ActiveJob, items: list[Concluded]) -> bool:
         """Tell the learner each outcome; False when that ended the job (failed)."""
         for trial_id, result, error, _worker in items:
             if result is None:
@@ -317,17 +318,18 @@ class JobDriver:
                 job.learner.tell(trial_id, result, error)
             except Exception as exc:
                 log.error("learner of %s failed: %s", job.row_id, traceback.format_exc())
-                self._end(job, JobState.FAILED, f"learner error: {type(exc).__name__}: {exc}", c)
+                self._end(job, JobState.FAILED, f"learner error: {type(exc).__name__}: {exc}", w)
                 return False
             if job.consecutive_failures >= job.spec.max_consecutive_failures:
                 self._end(job, JobState.FAILED, (f"{job.consecutive_failures} trials failed in a "
-                                                 f"row; the last one: {error}"), c)
+                                                 f"row; the last one: {error}"), w)
                 return False
         return True
 
-    def _pump(self, c: Any, job: ActiveJob) -> None:
-        """Ask the learner for trials and lease them out, then write them, its primitives and
-        its checkpoint; inside a transaction."""
+    def _pump(self, c: Any, w: Writes, job: ActiveJob) -> None:
+        """Ask the learner for trials and lease them out, then gather their rows, its
+        checkpoint and its row's fields into `w`, and write its primitives; inside a
+        transaction."""
         try:
             asks = job.learner.ask()
             primitives = job.learner.take_primitives()
@@ -335,11 +337,10 @@ class JobDriver:
             done = job.learner.done
         except Exception as exc:
             log.error("learner of %s failed: %s", job.row_id, traceback.format_exc())
-            self._end(job, JobState.FAILED, f"learner error: {type(exc).__name__}: {exc}", c)
+            self._end(job, JobState.FAILED, f"learner error: {type(exc).__name__}: {exc}", w)
             return
         budget = job.spec.trial_step_budget
         new: list[tuple[str, str, str]] = []
-        rows: list[tuple[str, str, str, str, int, str | None]] = []
         issued: list[str] = []
         for ask in asks:
             job.seq += 1
@@ -348,23 +349,22 @@ class JobDriver:
                 req = req.model_copy(update={"step_budget": budget})
             body = req.model_dump_json()
             new.append((ask.key, req.kind, body))
-            rows.append((job.row_id, ask.key, req.kind, body, job.seq, ask.group))
+            w.trials.append((job.row_id, ask.key, req.kind, body, job.seq, ask.group))
             issued.append(f'{{"trial_id":{json.dumps(ask.key)},"seq":{job.seq},'
                           f'"request":{body}}}')
-        if rows:
+        if new:
             trace.mark("orchestrator.asked")
             self.sched.add(job.row_id, new,
                            groups={a.key: a.group for a in asks if a.group is not None})
             self.wake_leases()
-            self.db.insert_trials(c, rows)
-            self.publisher.trials(job.row_id, issued)
+            w.issued[job.row_id] = issued
         for prim in primitives:
             primitive_id = self.outbox.add(c, job.row_id, job.spec, prim)
             self.publisher.event(job, "primitive", JobState.RUNNING, progress,
                                  message=primitive_id, data={"primitive_id": primitive_id})
         stalled = not done and not asks and self.sched.open_trials(job.row_id) == 0
         self.publisher.event(job, "progress", JobState.RUNNING, progress)
-        fields: dict[str, Any] = dict(checkpoint=self._checkpoint(c, job),
+        fields: dict[str, Any] = dict(checkpoint=self._checkpoint(w, job),
                                       checkpoint_version=CHECKPOINT_VERSION,
                                       progress=progress.model_dump(),
                                       trials_done=job.trials_done, trials_failed=job.trials_failed,
@@ -373,29 +373,37 @@ class JobDriver:
         if done and not job.finishing:
             job.finishing = self._finish_due = True
             fields["result"] = job.learner.result()
-        self.db.update_job(c, job.row_id, **fields)
+        w.update(job.row_id, **fields)
         if stalled:
-            self._end(job, JobState.FAILED, "the learner asked for no trial and waits for none", c)
+            self._end(job, JobState.FAILED, "the learner asked for no trial and waits for none", w)
 
-    def _checkpoint(self, c: Any, job: ActiveJob) -> dict[str, Any]:
+    def _checkpoint(self, w: Writes, job: ActiveJob) -> dict[str, Any]:
         """The learner's state for its job row. A parted learner's changed parts go to rows of
         their own and their new history values to log rows (everything after a write that did
-        not commit), and the job row gets the rest."""
+        not commit: the whole logs then), and the job row gets the rest. Where each log goes
+        on is kept in memory: a transaction that fails reloads the job, which writes whole."""
         learner = job.learner
-        if not isinstance(learner, PartedLearner):
+        if not job.parted:
             return learner.state()
         full = not job.parts_synced
-        head, parts, logs = learner.checkpoint(full=full)
+        head, parts, logs = cast(PartedLearner, learner).checkpoint(full=full)
         job.parts_synced = False
-        self.db.put_parts(c, job.row_id, parts)
-        self.db.append_logs(c, job.row_id, logs, full)
+        w.parts += [(job.row_id, i, dumps(v)) for i, v in parts.items()]
+        if full:
+            w.cleared.append(job.row_id)
+            job.log_ends = {}
+        for i, values in logs.items():
+            end = job.log_ends.get(i, 0)
+            w.logs += [(job.row_id, i, end + k, dumps(v)) for k, v in enumerate(values)]
+            job.log_ends[i] = end + len(values)
         self.db.after_commit(lambda: setattr(job, "parts_synced", True))
         return head
 
     def _end(self, job: ActiveJob, state: JobState, message: str,
-             c: Any = None) -> str | None:
+             w: Writes | None = None) -> str | None:
         """Finish a job (done, failed or cancelled): persist, announce, drop its leases. In a
-        transaction of its own (`c` None) it says why, if that transaction failed."""
+        transaction of its own (`w` None) it says why, if that transaction failed; else its
+        row's fields join `w`."""
         self.sched.remove_job(job.row_id)
         self.active.pop(job.row_id, None)
         fields: dict[str, Any] = {"state": state, "event_seq": job.event_seq + 1,
@@ -411,8 +419,8 @@ class JobDriver:
         kind = {JobState.DONE: "done", JobState.FAILED: "failed"}.get(state, "cancelled")
         mark = self.publisher.mark()
         self.publisher.event(job, kind, state, final, message=message)
-        if c is not None:
-            self.db.update_job(c, job.row_id, **fields)
+        if w is not None:
+            w.update(job.row_id, **fields)
             return None
         try:
             with self.db.transaction() as c2:

@@ -13,9 +13,14 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from pydantic_core import to_json
+
+_JSON_COLUMNS = frozenset({"result", "progress", "checkpoint", "spec"})
+"""Job columns that hold JSON."""
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -40,6 +45,40 @@ CREATE TABLE IF NOT EXISTS checkpoint_logs (
     job_id TEXT NOT NULL, idx INTEGER NOT NULL, pos INTEGER NOT NULL, value TEXT NOT NULL,
     PRIMARY KEY (job_id, idx, pos));
 """
+
+
+def dumps(value: Any) -> str:
+    """JSON text of a checkpoint value, as `json.dumps` writes it (infinities included) at a
+    quarter of its cost: pydantic's serializer."""
+    return to_json(value, inf_nan_mode="constants").decode()
+
+
+@dataclass
+class Writes:
+    """What one transaction writes, gathered over all its jobs and written at its end with one
+    statement a table (`JobDB.write`): a commit of many small generations costs a few
+    statements, not a few for each generation."""
+
+    trials: list[tuple[str, str, str, str, int, str | None]] = field(default_factory=list)
+    """New trials, as `insert_trials` takes them."""
+    leases: list[tuple[int, str, str, str]] = field(default_factory=list)
+    """Lease attempts granted, as `record_leases` takes them."""
+    concluded: list[tuple[str, str | None, str | None, str, str]] = field(default_factory=list)
+    """Counted trials, as `conclude_trials` takes them."""
+    parts: list[tuple[str, int, str]] = field(default_factory=list)
+    """Checkpoint parts `(job_id, idx, JSON)` to write or replace."""
+    cleared: list[str] = field(default_factory=list)
+    """Jobs whose checkpoint logs are replaced whole (before `logs` are added)."""
+    logs: list[tuple[str, int, int, str]] = field(default_factory=list)
+    """Checkpoint log values `(job_id, idx, pos, JSON)` to add."""
+    jobs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Each job row's new fields; a later update of a field replaces an earlier one."""
+    issued: dict[str, list[str]] = field(default_factory=dict)
+    """Each job's new trials as published (`Publisher.trials`), once the write commits."""
+
+    def update(self, job_id: str, **fields: Any) -> None:
+        """Set fields of a job's row at the end of the transaction."""
+        self.jobs.setdefault(job_id, {}).update(fields)
 
 
 @dataclass
@@ -136,12 +175,41 @@ class JobDB:
                   "VALUES (?,?,?,?,?,?,?)", (job_id, kind, name, json.dumps(spec), state, now, now))
 
     def update_job(self, c: sqlite3.Connection, job_id: str, **fields: Any) -> None:
-        encoded = {k: (json.dumps(v) if k in ("result", "progress", "checkpoint", "spec")
-                       and v is not None
-                       else v) for k, v in fields.items()}
-        encoded["updated_at"] = time.time()
-        cols = ", ".join(f"{k}=?" for k in encoded)
-        c.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*encoded.values(), job_id))
+        self.update_jobs(c, {job_id: fields})
+
+    @staticmethod
+    def update_jobs(c: sqlite3.Connection, jobs: dict[str, dict[str, Any]]) -> None:
+        """Set each job's fields: one statement for every set of fields updated together."""
+        now = time.time()
+        by_columns: dict[tuple[str, ...], list[tuple[Any, ...]]] = {}
+        for job_id, fields in jobs.items():
+            encoded = [dumps(v) if k in _JSON_COLUMNS and v is not None else v
+                       for k, v in fields.items()]
+            by_columns.setdefault(tuple(fields), []).append((*encoded, now, job_id))
+        for columns, rows in by_columns.items():
+            sets = ", ".join(f"{k}=?" for k in (*columns, "updated_at"))
+            c.executemany(f"UPDATE jobs SET {sets} WHERE id=?", rows)
+
+    def write(self, c: sqlite3.Connection, w: Writes) -> None:
+        """Everything a transaction gathered, in an order that keeps each statement valid: new
+        trials before their leases and outcomes, cleared logs before their new values."""
+        if w.trials:
+            self.insert_trials(c, w.trials)
+        if w.leases:
+            self.record_leases(c, w.leases)
+        if w.concluded:
+            self.conclude_trials(c, w.concluded)
+        if w.parts:
+            c.executemany("INSERT OR REPLACE INTO checkpoint_parts (job_id, idx, state) "
+                          "VALUES (?,?,?)", w.parts)
+        if w.cleared:
+            c.executemany("DELETE FROM checkpoint_logs WHERE job_id=?",
+                          [(j,) for j in w.cleared])
+        if w.logs:
+            c.executemany("INSERT INTO checkpoint_logs (job_id, idx, pos, value) "
+                          "VALUES (?,?,?,?)", w.logs)
+        if w.jobs:
+            self.update_jobs(c, w.jobs)
 
     def job(self, job_id: str) -> JobRow | None:
         with self._lock:
@@ -166,7 +234,7 @@ class JobDB:
         """Write (or replace) the given parts of a job's checkpoint (`PartedLearner`)."""
         c.executemany("INSERT OR REPLACE INTO checkpoint_parts (job_id, idx, state) "
                       "VALUES (?,?,?)",
-                      [(job_id, i, json.dumps(v)) for i, v in parts.items()])
+                      [(job_id, i, dumps(v)) for i, v in parts.items()])
 
     def append_logs(self, c: sqlite3.Connection, job_id: str, logs: dict[int, list[Any]],
                     full: bool) -> None:
@@ -180,7 +248,7 @@ class JobDB:
                                  "WHERE job_id=? AND idx=?", (job_id, i)).fetchone()[0]
                     for i, values in logs.items() if values}
         c.executemany("INSERT INTO checkpoint_logs (job_id, idx, pos, value) VALUES (?,?,?,?)",
-                      [(job_id, i, base.get(i, 0) + k, json.dumps(v))
+                      [(job_id, i, base.get(i, 0) + k, dumps(v))
                        for i, values in logs.items() for k, v in enumerate(values)])
 
     def checkpoint(self, row: JobRow) -> dict[str, Any]:

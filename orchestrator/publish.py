@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Iterable
+from functools import partial
 from typing import Any
 
 import zenoh
@@ -33,11 +34,11 @@ class Publisher:
         """Drop the puts added since `mark` (what a failed transaction would have published)."""
         del self._outgoing[mark:]
 
-    def trials(self, job_id: str, issued: list[str]) -> None:
-        """Hold the put of a job's new trial requests (each one JSON already)."""
-        self._outgoing.append((self.keys.trial_requests(job_id), (
-            f'{{"job_id":{json.dumps(job_id)},"trials":[{",".join(issued)}]}}'
-        ).encode()))
+    def trials(self, issued: dict[str, list[str]]) -> None:
+        """Hold the puts of new trial requests (each one JSON already): one a job."""
+        self._outgoing += [(self.keys.trial_requests(job_id), (
+            f'{{"job_id":{json.dumps(job_id)},"trials":[{",".join(trials)}]}}').encode())
+            for job_id, trials in issued.items()]
 
     def event(self, job: ActiveJob, kind: str, state: JobState,
               progress: Progress | None = None, message: str = "",
@@ -46,23 +47,23 @@ class Publisher:
         `progress_s` after the last is held instead (its seq is skipped if a later one
         replaces it), so a job of fast trials does not flood its subscribers."""
         job.event_seq += 1
-        event = JobEvent(job_id=job.row_id, seq=job.event_seq, type=kind, state=state,
-                         progress=progress or Progress(), message=message, time=time.time(),
-                         data=data)
+        event = partial(JobEvent, job_id=job.row_id, seq=job.event_seq, type=kind, state=state,
+                        progress=progress or Progress(), message=message, time=time.time(),
+                        data=data)
         now = time.monotonic()
         if kind == "progress" and now - job.progress_at < self.progress_s:
-            job.held_event = event
+            job.held_event = event  # made only if it is published: most are replaced
             return
         if kind == "progress":  # it replaces the one held
             job.held_event, job.progress_at = None, now
         else:  # a held progress goes before the event that follows it
             self.release(job, now)
-        self._outgoing.append((self.keys.job_events(job.row_id), encode(event)))
+        self._outgoing.append((self.keys.job_events(job.row_id), encode(event())))
 
     def release(self, job: ActiveJob, now: float) -> None:
         """Publish the job's held progress event with the next change, if it has one."""
         if job.held_event is not None:
-            self._outgoing.append((self.keys.job_events(job.row_id), encode(job.held_event)))
+            self._outgoing.append((self.keys.job_events(job.row_id), encode(job.held_event())))
             job.held_event, job.progress_at = None, now
 
     def release_due(self, jobs: Iterable[ActiveJob], now: float) -> None:

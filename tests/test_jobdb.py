@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.jobdb import JobDB
+from orchestrator.jobdb import JobDB, Writes, dumps
 
 
 @pytest.fixture
@@ -76,3 +76,29 @@ def test_after_commit_runs_on_commit_only_and_a_rollback_keeps_the_old_parts(db:
         pass
     assert ran == ["first"]
     assert db.checkpoint(db.job("j1"))["parts"] == [{"v": "old"}]
+
+
+def test_a_gathered_write_lands_whole_in_order_with_later_fields_winning(db: JobDB) -> None:
+    """`Writes` of one commit over two jobs: trials inserted before their leases and outcomes,
+    logs cleared before their new values, two updates of one row merged (the later wins), and
+    values JSON cannot spell plainly (infinity) read back as written."""
+    with db.transaction() as c:
+        db.insert_job(c, "j2", "es_table", "t", {"kind": "es_table"}, "running")
+        db.append_logs(c, "j1", {0: [1.0, 2.0]}, full=True)
+    w = Writes(trials=[("j1", "t1", "null", '{"kind":"null"}', 1, None),
+                       ("j2", "t2", "null", '{"kind":"null"}', 1, "g")],
+               leases=[(1, "w1", "j1", "t1")], concluded=[("done", "w1", None, "j1", "t1")],
+               parts=[("j1", 0, dumps({"f": float("-inf")})), ("j2", 0, dumps({"n": 2}))],
+               cleared=["j1"], logs=[("j1", 0, 0, dumps(3.0)), ("j2", 0, 0, dumps(4.0))])
+    w.update("j1", checkpoint={"head": 1}, trials_done=1, event_seq=3)
+    w.update("j2", checkpoint={"head": 2}, trials_done=0)
+    w.update("j1", state="failed", event_seq=4)
+    with db.transaction() as c:
+        db.write(c, w)
+    j1, j2 = db.job("j1"), db.job("j2")
+    assert (j1.state, j1.trials_done, j1.event_seq, j2.state) == ("failed", 1, 4, "running")
+    assert db.checkpoint(j1) == {"head": 1, "parts": [{"f": float("-inf"), "log": [3.0]}]}
+    assert db.checkpoint(j2) == {"head": 2, "parts": [{"n": 2, "log": [4.0]}]}
+    (t1,) = db.trials("j1")
+    assert (t1.state, t1.attempts, t1.worker_id) == ("done", 1, "w1")
+    assert [(t.state, t.group) for t in db.trials("j2")] == [("pending", "g")]

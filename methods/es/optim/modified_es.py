@@ -96,7 +96,7 @@ class ModifiedES(ParentES):
             return
         self._record(self.mutation_successes, values[1] < values[0])
         self._record(self.extrapolation_successes, values[2] < values[0])
-        best = int(np.argmin(values))  # ties keep the parent (index 0)
+        best = min(range(3), key=values.__getitem__)  # ties keep the parent (index 0)
         x_next = np.asarray(xs[best], dtype=float)
         step = x_next - self.x
         if np.linalg.norm(step) > 0:  # x^{i+1} != x^i: fold the move into z
