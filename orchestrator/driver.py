@@ -344,10 +344,11 @@ class JobDriver:
         issued: list[str] = []
         for ask in asks:
             job.seq += 1
-            req = ask.request
+            req, body = ask.request, ask.body
             if req.step_budget > budget:  # the job's budget caps every trial it asks for
-                req = req.model_copy(update={"step_budget": budget})
-            body = req.model_dump_json()
+                req, body = req.model_copy(update={"step_budget": budget}), None
+            if body is None:
+                body = req.model_dump_json()
             new.append((ask.key, req.kind, body))
             w.trials.append((job.row_id, ask.key, req.kind, body, job.seq, ask.group))
             issued.append(f'{{"trial_id":{json.dumps(ask.key)},"seq":{job.seq},'

@@ -130,6 +130,8 @@ def speaks_the_contract(kind: str, stored: Stored) -> str | None:
     for a in first:  # every request survives the bus and fits the job's step budget
         if TRIAL_REQUEST.validate_json(a.request.model_dump_json()) != a.request:
             return f"ask {a.key} changes on the way over the bus (JSON and back)"
+        if a.body is not None and a.body != a.request.model_dump_json():
+            return f"ask {a.key}'s body is not its request's JSON"
         if a.request.step_budget > spec.trial_step_budget:
             return (f"ask {a.key} has step_budget {a.request.step_budget}, over the job's "
                     f"trial_step_budget {spec.trial_step_budget}")

@@ -73,6 +73,9 @@ class Ask:
     key: str
     request: TrialRequest
     group: str | None = None
+    body: str | None = None
+    """The request's JSON (exactly `request.model_dump_json()`) where the learner makes it
+    cheaper than a dump; None: the driver dumps the request."""
 
 
 @dataclass(frozen=True)

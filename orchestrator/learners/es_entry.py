@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from pydantic_core import to_json
 
 from methods.es.optim import restore as restore_optimizer
 from methods.es.optim.base import Optimizer, rng_from_state, rng_state
@@ -47,6 +48,21 @@ def _reading(result: EsTrialResult, f: float) -> dict[str, Any]:
 
 
 
+STEP_BUDGET: int = EsTrialRequest.model_fields["step_budget"].default
+"""The step budget an ES request carries (the driver caps it by the job's)."""
+
+
+def _request_json(seed: int, command: list[float], fixed: tuple[str, str, str, str],
+                  sampled: bool) -> str:
+    """An `EsTrialRequest`'s JSON as `model_dump_json` writes it, from the entry's fixed parts
+    (scene, noise, the two records) and the trial's seed and command: a fifth of a dump's
+    cost, and a generation asks three. The learner contract checks the two agree."""
+    scene, noise, record_sampled, record_ends = fixed
+    return (f'{{"seed":{seed},"step_budget":{STEP_BUDGET},"kind":"es_trial","scene":{scene},'
+            f'"command":{to_json(command).decode()},"noise":{noise},'
+            f'"record":{record_sampled if sampled else record_ends}}}')
+
+
 class TableEntry:
     """One table cell: an object, a goal, the optimiser learning its command, its trials."""
 
@@ -55,6 +71,7 @@ class TableEntry:
                  opt_seed: list[int] | None = None) -> None:
         self.key = key
         self.scene = scene
+        self._scene_body: str | None = None
         self.goal = goal
         self.opt = optimizer
         """None while the entry waits for its warm start (`begin` gives it one)."""
@@ -162,13 +179,25 @@ class TableEntry:
         self.losses = [None] * len(xs)
         self.slots = ({name: j for name, j in zip(names, missing, strict=True)}
                       if self.phase == "confirm" else {name: k for k, name in enumerate(names)})
-        sampled = RecordRequest(hz=record.hz)
-        ends = RecordRequest() if record.every_trial else None
-        return [Ask(name, EsTrialRequest(scene=self.scene, command=x, noise=noise,
-                                         seed=int(self.rng.integers(0, 2**32)),
-                                         record=sampled if k == 0 else ends),
-                    group=self.key)  # one batch of an entry is open at a time
-                for k, (name, x) in enumerate(zip(names, self.candidates, strict=True))]
+        sampled = RecordRequest.model_construct(hz=record.hz, images=False)
+        ends = RecordRequest.model_construct(hz=0.0, images=False) if record.every_trial else None
+        fixed = (self._scene_json(), noise.model_dump_json(), sampled.model_dump_json(),
+                 "null" if ends is None else ends.model_dump_json())
+        asks = []
+        for k, (name, x) in enumerate(zip(names, self.candidates, strict=True)):
+            seed = int(self.rng.integers(0, 2**32))
+            request = EsTrialRequest.model_construct(  # its parts are valid models already
+                scene=self.scene, command=x, noise=noise, seed=seed,
+                record=sampled if k == 0 else ends)
+            asks.append(Ask(name, request, group=self.key,  # one batch of an entry at a time
+                            body=_request_json(seed, x, fixed, sampled=k == 0)))
+        return asks
+
+    def _scene_json(self) -> str:
+        """The scene's JSON, made once: every trial of the entry carries it."""
+        if self._scene_body is None:
+            self._scene_body = self.scene.model_dump_json()
+        return self._scene_body
 
     # telling -----------------------------------------------------------------------------
     def tell(self, key: str, result: EsTrialResult | None, weights: np.ndarray) -> None:
