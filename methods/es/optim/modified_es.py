@@ -16,6 +16,7 @@ failures cannot shrink a step by c_d^window in a row).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -28,6 +29,12 @@ SUCCESS_RATE = 0.2
 
 SCHEDULES = ("every_generation", "every_window")
 """When the 1/5 rule changes sigma and lambda (the module docstring says how)."""
+
+
+def _length(v: np.ndarray) -> float:
+    """|v|: what `np.linalg.norm` computes for a vector (the root of v . v), bit for bit,
+    without its dispatch (on 6 values, most of `tell`'s time)."""
+    return math.sqrt(v @ v)
 
 
 class ModifiedES(ParentES):
@@ -58,7 +65,7 @@ class ModifiedES(ParentES):
         # "In the absence of prior information, these values can be initialized randomly."
         self.z = (np.array(z0, dtype=float) if z0 is not None
                   else self._rng.standard_normal(self.x.size))
-        if self.z.shape != self.x.shape or not np.linalg.norm(self.z) > 0:
+        if self.z.shape != self.x.shape or not _length(self.z) > 0:
             raise ValueError("z0 must be a non-zero vector of x0's length")
         self.c_d = float(c_d)
         self.alpha = float(alpha)
@@ -79,7 +86,7 @@ class ModifiedES(ParentES):
     def ask(self) -> list[np.ndarray]:
         """[x^i, x_m^i = x^i + r(0, sigma^i), x_e^i = x^i + lambda^i z^i/|z^i|] (section 2.2)."""
         x_m = self.x + self._rng.normal(0.0, self.sigma, self.x.size)
-        x_e = self.x + self.lam * self.z / np.linalg.norm(self.z)
+        x_e = self.x + self.lam * self.z / _length(self.z)
         return [self.x.copy(), x_m, x_e]
 
     def tell(self, xs: list[np.ndarray], losses: list[float]) -> None:
@@ -99,10 +106,10 @@ class ModifiedES(ParentES):
         best = min(range(3), key=values.__getitem__)  # ties keep the parent (index 0)
         x_next = np.asarray(xs[best], dtype=float)
         step = x_next - self.x
-        if np.linalg.norm(step) > 0:  # x^{i+1} != x^i: fold the move into z
-            z_next = (self.alpha * self.z / np.linalg.norm(self.z)
-                      + (1 - self.alpha) * step / np.linalg.norm(step))
-            if np.linalg.norm(z_next) > 0:
+        if _length(step) > 0:  # x^{i+1} != x^i: fold the move into z
+            z_next = (self.alpha * self.z / _length(self.z)
+                      + (1 - self.alpha) * step / _length(step))
+            if _length(z_next) > 0:
                 self.z = z_next
         self.x = x_next.copy()
         self.parent_loss = values[best]
