@@ -237,14 +237,14 @@ def test_schemas_command_writes_json_schemas(tmp_path: Path):
 @pytest.mark.slow(15)
 def test_bench_dispatch_reports_what_one_orchestrator_feeds():
     out = dexlab("bench", "dispatch", "--kind", "null,es_table", "--workers", "2",
-                 "--trials", "2000", "--seconds", "1", "--json")
+                 "--trials", "2000", "--seconds", "0.1", "--json")
     assert out.returncode == 0, out.stderr[-2000:]
     null, es = (json.loads(line) for line in out.stdout.strip().splitlines()[-2:])
     assert (null["kind"], null["workers"]) == ("null", "null")
     assert [r["workers"] for r in null["runs"]] == [2]
     assert all(r["trials"] == 2000 for r in null["runs"])  # every trial counted, once
     assert (es["kind"], es["workers"]) == ("es_table", "stand-in (no simulation)")
-    assert es["runs"][0]["trials"] >= 100  # the window lasts until it counted a readable amount
+    assert es["runs"][0]["trials"] >= 100  # a 0.1 s window lasts until it counted enough
     for summary in (null, es):
         assert summary["trials_per_s"] == max(r["trials_per_s"] for r in summary["runs"]) > 0
         assert summary["es_trial_ms"] > 0 and summary["orchestrator_cpu_ms_per_trial"] > 0

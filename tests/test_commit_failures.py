@@ -37,8 +37,10 @@ def _orchestrator(session, st: Stack, data_dir: Path) -> Orchestrator:
 
 @pytest.fixture
 def bus_and_worker(tmp_path: Path, endpoint: str):
-    """Router, store and one null worker as real processes; the test owns the orchestrator."""
-    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/commit")
+    """Router and store in this process (neither is faulted), one null worker as a real process;
+    the test owns the orchestrator."""
+    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/commit",
+               services_in_process=True)
     st.start_router()
     st.start_store()
     st.start_worker(kinds=["null"])

@@ -10,7 +10,9 @@ order a reader would type them.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import io
 import json
 import re
 import shlex
@@ -192,23 +194,24 @@ class Ran:
     err: str
 
 
-def in_process(args: list[str], capsys: pytest.CaptureFixture) -> Ran:
-    """Run `dexlab ARGS` in this process: its exit code and what it printed."""
-    capsys.readouterr()
+def in_process(args: list[str]) -> Ran:
+    """Run `dexlab ARGS` in this process (no interpreter start-up a command, and usable by a
+    module's fixtures): its exit code and what it printed."""
+    out, err = io.StringIO(), io.StringIO()
     code = 0
-    try:
-        main(args)
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return Ran(code, out.out, out.err)
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(args)
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else 1
+    return Ran(code, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture
-def run(up: Up, capsys: pytest.CaptureFixture) -> Iterator:
+def run(up: Up) -> Iterator:
     """Run `dexlab ARGS` in-process against the module's stack (`connect=False`: as given)."""
     def call(args: list[str], connect: bool = True) -> Ran:
-        return in_process([*args, *(["--connect", up.endpoint] if connect else [])], capsys)
+        return in_process([*args, *(["--connect", up.endpoint] if connect else [])])
 
     yield call
 
@@ -261,10 +264,8 @@ def test_kind_help_gives_type_units_default_meaning(run) -> None:
 def primitive(up: Up) -> dict:
     """The README's es_primitive, learned for two generations."""
     args = readme("dexlab submit es_primitive --param goal.pose='[25,0,0,0,0,0]' --wait")
-    ran = subprocess.run([sys.executable, "-m", "dexlab", *args, "--param",
-                          "optimizer.max_generations=2", "--connect", up.endpoint],
-                         capture_output=True, text=True, timeout=120)
-    return finished_status(Ran(ran.returncode, ran.stdout, ran.stderr), "es_primitive")
+    ran = in_process([*args, "--param", "optimizer.max_generations=2", "--connect", up.endpoint])
+    return finished_status(ran, "es_primitive")
 
 
 def test_submit_wait_prints_the_id_then_the_final_status(primitive: dict) -> None:
@@ -292,10 +293,8 @@ def test_a_spec_file_or_inline_json_then_jobs_lists_them(run, tmp_path, monkeypa
 @pytest.fixture(scope="module")
 def default_table(up: Up) -> dict:
     """The README's default table (2 boxes x 5 goals), one generation an entry."""
-    ran = subprocess.run([sys.executable, "-m", "dexlab", *readme(
-        "dexlab submit es_table --wait"), *TINY, "--connect", up.endpoint],
-        capture_output=True, text=True, timeout=300)
-    return finished_status(Ran(ran.returncode, ran.stdout, ran.stderr), "es_table")
+    ran = in_process([*readme("dexlab submit es_table --wait"), *TINY, "--connect", up.endpoint])
+    return finished_status(ran, "es_table")
 
 
 def test_the_default_table_then_es_apply_on_a_new_box(run, default_table: dict) -> None:
@@ -425,7 +424,7 @@ def stop(procs: list[subprocess.Popen]) -> None:
 
 
 @pytest.mark.slow(5)
-def test_services_started_one_by_one_in_any_order_run_a_job(capsys, tmp_path) -> None:
+def test_services_started_one_by_one_in_any_order_run_a_job(tmp_path) -> None:
     """The README's machine A and B commands on loopback, the router started last: the
     services wait for it, then a job runs."""
     port = free_port()
@@ -440,23 +439,24 @@ def test_services_started_one_by_one_in_any_order_run_a_job(capsys, tmp_path) ->
                                else args, tmp_path, tmp_path))
         served(f"tcp/127.0.0.1:{port}", procs)  # a client fails at once: wait for the API
         ran = in_process(["submit", "null", "--wait", "--json", "--connect",
-                          f"tcp/127.0.0.1:{port}"], capsys)
+                          f"tcp/127.0.0.1:{port}"])
         assert ran.code == 0 and json.loads(ran.out)["state"] == "done", ran.err[-2000:]
     finally:
         stop(procs)
 
 
 @pytest.mark.slow(10)
-def test_the_secure_profile_commands_run_a_table(tmp_path: Path) -> None:
+def test_the_secure_profile_commands_run_a_table(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
     """`dexlab secure init` for this machine, then the README's TLS commands from the
     directory holding `secure/`: the client's es_table job is learned and stored."""
+    monkeypatch.chdir(tmp_path)  # the client commands run in-process, where `secure/` is
     init = readme("dexlab secure init ./secure --host 10.0.0.1 --host lab-router "
                   "[--config-dir /etc/dexlab]")
     init = swap(init[:init.index("[--config-dir")], "10.0.0.1", "127.0.0.1")
-    made = subprocess.run([sys.executable, "-m", "dexlab", *init], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=60)
-    assert made.returncode == 0, made.stderr
-    assert "client" in made.stdout and (tmp_path / "secure" / "client.json5").exists()
+    made = in_process(init)
+    assert made.code == 0, made.err
+    assert "client" in made.out and (tmp_path / "secure" / "client.json5").exists()
     port = free_port()
 
     def local(command: str) -> list[str]:
@@ -471,10 +471,9 @@ def test_the_secure_profile_commands_run_a_table(tmp_path: Path) -> None:
     procs = [spawn(local(c), tmp_path, tmp_path) for c in services]
     try:
         served(f"tls/127.0.0.1:{port}", procs, tmp_path / "secure" / "client.json5")
-        ran = subprocess.run([sys.executable, "-m", "dexlab", *local(submit), *TINY, "--json"],
-                             cwd=tmp_path, capture_output=True, text=True, timeout=300)
-        assert ran.returncode == 0, ran.stderr[-2000:]
-        status = json.loads(ran.stdout)
+        ran = in_process([*local(submit), *TINY, "--json"])
+        assert ran.code == 0, ran.err[-2000:]
+        status = json.loads(ran.out)
         assert status["kind"] == "es_table" and status["state"] == "done"
         assert len(status["result"]["entries"]) == 10
     finally:
