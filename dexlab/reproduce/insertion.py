@@ -110,7 +110,9 @@ class Budget:
 
 
 FULL = Budget(generations=300, starts=60)
-QUICK = Budget(generations=30, starts=3, max_moves=20)
+QUICK = Budget(generations=20, starts=3, max_moves=20)
+"""As fuentes --quick learns its tables: 20 generations a primitive (a run end to end, not the
+paper's figures)."""
 
 MAX_OFFSET_MM = 3.0
 MAX_YAW_DEG = 6.0
