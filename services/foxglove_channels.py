@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import foxglove.messages as fm
 
@@ -82,9 +82,9 @@ TOPICS: dict[str, Topic] = {t.topic: t for t in (
 """Every Foxglove channel a job's recording may hold (foxglove/dexlab-layout.json shows them)."""
 
 
-@dataclass(frozen=True)
-class Message:
-    """One message for channel `topic` at `log_time` (ns on the job's time base)."""
+class Message(NamedTuple):
+    """One message for channel `topic` at `log_time` (ns on the job's time base); a tuple: a
+    trial makes dozens."""
 
     topic: str
     log_time: int

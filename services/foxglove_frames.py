@@ -32,6 +32,7 @@ from schemas.jobs import JobEvent, JobStatus
 from schemas.novelty import NoveltyPushResult
 from schemas.recording import TrialRecording
 from schemas.trials import IssuedTrial, TrialOutcome
+from services import foxglove_wire as wire
 from services.foxglove_channels import (
     ANNOTATIONS,
     CAMERA_FRAME,
@@ -48,7 +49,6 @@ from services.foxglove_channels import (
     Output,
     color_of,
     json_message,
-    pose_of,
     quat_of,
     timestamp_of,
     vec_of,
@@ -99,55 +99,45 @@ class SceneLibrary:
 
 
 # one trial -------------------------------------------------------------------------------
-def transforms(rec: TrialRecording, start_ns: int) -> list[Message]:
-    """World -> body transforms at every sample of a recording."""
-    out = []
-    for t, poses in zip(rec.t, rec.pose_array().tolist(), strict=True):
-        t_ns = start_ns + round(t * 1e9)
-        ts = timestamp_of(t_ns)
-        msg = fm.FrameTransforms(transforms=[fm.FrameTransform(
-            timestamp=ts, parent_frame_id=WORLD, child_frame_id=name,
-            translation=fm.Vector3(x=x, y=y, z=z), rotation=fm.Quaternion(w=w, x=qx, y=qy, z=qz))
-            for name, (x, y, z, w, qx, qy, qz) in zip(rec.bodies, poses, strict=True)])
-        out.append(Message(TRANSFORMS.topic, t_ns, msg.encode()))
-    return out
+@dataclass(frozen=True)
+class Samples:
+    """A recording's sample times on the job's time base (ns) and as timestamp fields."""
+
+    times: list[int]
+    stamps: list[bytes]
+
+    @staticmethod
+    def of(rec: TrialRecording, start_ns: int) -> Samples:
+        times = [start_ns + round(t * 1e9) for t in rec.t]
+        return Samples(times, [wire.stamp(t) for t in times])
 
 
-def _x_to(d: np.ndarray) -> np.ndarray:
-    """The shortest rotations (quaternions w x y z, one per row) taking the x axis to the unit
-    vectors `d` (one per row): an arrow primitive points along its pose's x."""
-    q = np.column_stack([1.0 + d[:, 0], np.zeros(len(d)), -d[:, 2], d[:, 1]])
-    opposite = q[:, 0] < 1e-9
-    q[opposite] = [0.0, 0.0, 0.0, 1.0]  # d = -x: half a turn about z
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+FORCE_ARROW = wire.arrow((0.002, 0.005), (1.0, 0.3, 0.1, 1.0))
+"""A fingertip force's arrow: shaft and head 2 and 5 mm thick, orange; 3/4 of its length is
+the shaft."""
 
 
-def tip_forces(rec: TrialRecording, start_ns: int) -> list[Message]:
-    """Fingertip forces as arrows (2 cm per newton, from the contact point along the force
-    the tip applies) and as plot values, at every sample (the geometry of all samples in one
-    numpy pass: per sample it cost more than the messages)."""
-    out = []
-    color = color_of((1.0, 0.3, 0.1, 1.0))
-    contacts = rec.contact_array()
-    n_samples, n_tips = contacts.shape[:2]
-    flat = contacts.reshape(-1, 6)
-    size = np.linalg.norm(flat[:, 3:], axis=1)
-    quats = _x_to(flat[:, 3:] / np.maximum(size, 1e-12)[:, None]).reshape(n_samples, n_tips, 4)
-    lengths = (size / NEWTONS_PER_M).reshape(n_samples, n_tips)
-    sizes = size.round(5).reshape(n_samples, n_tips).tolist()
-    points = contacts[:, :, :3].tolist()
-    for t, point, quat, length, forces in zip(rec.t, points, quats.tolist(), lengths.tolist(),
-                                              sizes, strict=True):
-        t_ns = start_ns + round(t * 1e9)
-        ts = timestamp_of(t_ns)
-        entities = [fm.SceneEntity(timestamp=ts, frame_id=WORLD, id=f"force/{name}", arrows=[
-            fm.ArrowPrimitive(pose=pose_of(c, q), shaft_length=0.75 * n, shaft_diameter=0.002,
-                              head_length=0.25 * n, head_diameter=0.005, color=color)]
-            if n > 1e-7 else [])
-            for name, c, q, n in zip(rec.tips, point, quat, length, strict=True)]
-        out.append(Message(FORCES.topic, t_ns, fm.SceneUpdate(entities=entities).encode()))
-        out.append(json_message(TIP_FORCES, t_ns, {"tips": rec.tips, "forces_n": forces}))
-    return out
+def force_arrows(contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(each contact's force in N, its arrow as `FORCE_ARROW`'s row: the contact point, the
+    shortest rotation (x y z w) taking the x axis, along which an arrow primitive points, to
+    the force, shaft and head lengths) of contacts (rows of point, force)."""
+    force = contacts[:, 3:]
+    size = np.sqrt((force * force).sum(axis=1))
+    d = force / np.maximum(size, 1e-12)[:, None]
+    rows = np.empty((len(contacts), 9))
+    rows[:, :3] = contacts[:, :3]
+    q = rows[:, 3:7]
+    q[:, 0] = 0.0
+    q[:, 1] = -d[:, 2]
+    q[:, 2] = d[:, 1]
+    q[:, 3] = 1.0 + d[:, 0]
+    q[q[:, 3] < 1e-9] = (0.0, 0.0, 1.0, 0.0)  # d = -x: half a turn about z
+    sq = q * q
+    q /= np.sqrt(sq[:, 3] + sq[:, 0] + sq[:, 1] + sq[:, 2])[:, None]  # w first, as ever
+    length = size / NEWTONS_PER_M
+    rows[:, 7] = 0.75 * length
+    rows[:, 8] = 0.25 * length
+    return size, rows
 
 
 def _points(points: Sequence[Sequence[float]]) -> list[fm.Point2]:
@@ -207,25 +197,61 @@ def camera(result: NoveltyPushResult, rec: TrialRecording, start_ns: int) -> lis
     return out
 
 
-def trial_messages(outcome: TrialOutcome, rec: TrialRecording, start_ns: int) -> list[Message]:
-    """Everything one recorded trial shows: frames, forces, camera and plot values."""
-    out = transforms(rec, start_ns)
-    if rec.tips:
-        out += tip_forces(rec, start_ns)
+def trials_messages(trials: Sequence[tuple[TrialOutcome, TrialRecording, int]]
+                    ) -> list[list[Message]]:
+    """Everything each recorded trial (its outcome, its recording, its start on the time base)
+    shows: world -> body transforms at every sample, fingertip forces as arrows (2 cm per
+    newton, from the contact point along the force the tip applies; none below 5 uN) and as
+    plot values, the camera and plot values of its result. The samples of all the trials are
+    encoded together (`services.foxglove_wire`): numpy's cost is per call, and a batch holds
+    several trials."""
+    recs = [rec for _, rec, _ in trials]
+    poses = wire.TRANSFORM.pack(np.concatenate([r.pose_array().reshape(-1, 7) for r in recs]))
+    tipped = [r.contact_array().reshape(-1, 6) for r in recs if r.tips]
+    arrows, shown, forces = b"", [], []
+    if tipped:
+        size, rows = force_arrows(np.concatenate(tipped))
+        arrows, shown = FORCE_ARROW.pack(rows), (size / NEWTONS_PER_M > 1e-7).tolist()
+        forces = json.dumps(size.round(5).tolist())[1:-1].split(", ")  # each a JSON number
+    out = []
+    body = tip = 0
+    for outcome, rec, start in trials:
+        at = Samples.of(rec, start)
+        msgs = [Message(TRANSFORMS.topic, t, data) for t, data in zip(
+            at.times, wire.frame_transforms(WORLD, rec.bodies, at.stamps, poses, body),
+            strict=True)]
+        body += len(rec.t) * len(rec.bodies)
+        if rec.tips:
+            n = len(rec.tips)
+            plot = f'{{"tips": {json.dumps(rec.tips)}, "forces_n": ['
+            for t_ns, update in zip(at.times, wire.arrow_updates(
+                    WORLD, [f"force/{name}" for name in rec.tips], at.stamps, arrows,
+                    FORCE_ARROW, shown, tip), strict=True):
+                msgs.append(Message(FORCES.topic, t_ns, update))
+                msgs.append(Message(TIP_FORCES.topic, t_ns,
+                                    f"{plot}{', '.join(forces[tip:tip + n])}]}}".encode()))
+                tip += n
+        out.append(msgs + result_messages(outcome, rec, start))
+    return out
+
+
+def result_messages(outcome: TrialOutcome, rec: TrialRecording, start_ns: int
+                    ) -> list[Message]:
+    """What a recorded trial's result shows: its camera and plot values."""
     result = outcome.result
     end_ns = start_ns + round(rec.duration_s * 1e9)
     if isinstance(result, EsTrialResult):
-        out.append(json_message(PERCEPTION, end_ns, {
+        return [json_message(PERCEPTION, end_ns, {
             "trial_id": outcome.trial_id, "perception": result.perception,
-            "true_perception": result.true_perception, "dropped": result.dropped}))
-    elif isinstance(result, NoveltyPushResult):
-        out += camera(result, rec, start_ns)
+            "true_perception": result.true_perception, "dropped": result.dropped})]
+    if isinstance(result, NoveltyPushResult):
         s, e = result.true_start, result.true_end
-        out.append(json_message(PUSH, end_ns, {
+        push = json_message(PUSH, end_ns, {
             "trial_id": outcome.trial_id, "outcome": result.outcome, "moved": result.moved,
             "rotation_deg": result.rotation_deg,
-            "shift_mm": [round(e.x_mm - s.x_mm, 3), round(e.z_mm - s.z_mm, 3)]}))
-    return out
+            "shift_mm": [round(e.x_mm - s.x_mm, 3), round(e.z_mm - s.z_mm, 3)]})
+        return [*camera(result, rec, start_ns), push]
+    return []
 
 
 def dmp_messages(result: DmpDemoResult | DmpExecResult, start_ns: int) -> list[Message]:
@@ -323,28 +349,59 @@ class JobView:
 
     def outcome(self, outcome: TrialOutcome) -> tuple[int, list[Output]]:
         """Lay one counted trial after the previous: (its end on the time base, what it shows)."""
-        start = self.clock_ns + TRIAL_GAP_NS
-        source = self._other.pop(outcome.trial_id, None) or self._first
-        result = outcome.result
-        rec: TrialRecording | None = getattr(result, "recording", None)
-        if rec is not None and rec.t:
-            duration = rec.duration_s
-        else:
-            duration = (result.sim_steps if result is not None else 0) * self._timestep_s
-        self.clock_ns = start + round(duration * 1e9)
-        try:
-            if isinstance(result, DmpDemoResult | DmpExecResult):
-                return self.clock_ns, dmp_messages(result, start)
-            if rec is None or not rec.t:
-                return self.clock_ns, []
+        return self.outcomes([outcome])[0]
+
+    def outcomes(self, outcomes: Sequence[TrialOutcome]) -> list[tuple[int, list[Output]]]:
+        """`outcome` of each counted trial in turn, their samples encoded together (a trial
+        whose messages cannot be made shows nothing)."""
+        placed: list[tuple[int, list[Output]]] = []
+        recorded: list[tuple[int, TrialOutcome, TrialRecording, int]] = []
+        for outcome in outcomes:
+            start = self.clock_ns + TRIAL_GAP_NS
+            source = self._other.pop(outcome.trial_id, None) or self._first
+            result = outcome.result
+            rec: TrialRecording | None = getattr(result, "recording", None)
+            if rec is not None and rec.t:
+                duration = rec.duration_s
+            else:
+                duration = (result.sim_steps if result is not None else 0) * self._timestep_s
+            self.clock_ns = start + round(duration * 1e9)
             out: list[Output] = []
-            if source is not None:
-                out += self._scene(source, start, rec)
-            return self.clock_ns, out + trial_messages(outcome, rec, start)
-        except Exception as exc:  # a scene that does not build, a recording that does not fit
-            self.failures += 1
-            self.last_failure = f"trial {outcome.trial_id[:100]!r}: {type(exc).__name__}: {exc}"
-            return self.clock_ns, []
+            try:
+                if isinstance(result, DmpDemoResult | DmpExecResult):
+                    out += dmp_messages(result, start)
+                elif rec is not None and rec.t:
+                    if source is not None:
+                        out += self._scene(source, start, rec)
+                    recorded.append((len(placed), outcome, rec, start))
+            except Exception as exc:  # a scene that does not build, say
+                self._failed(outcome, exc)
+            placed.append((self.clock_ns, out))
+        if recorded:
+            try:
+                shown = trials_messages([(o, r, s) for _, o, r, s in recorded])
+            except Exception:  # a recording that does not fit: which one, when each goes alone
+                shown = [self._alone(o, r, s) for _, o, r, s in recorded]
+            for (k, *_), messages in zip(recorded, shown, strict=True):
+                if messages is None:
+                    placed[k] = (placed[k][0], [])
+                else:
+                    placed[k][1].extend(messages)
+        return placed
+
+    def _alone(self, outcome: TrialOutcome, rec: TrialRecording, start: int
+               ) -> list[Message] | None:
+        """One trial's messages (`trials_messages`), or None (counted) when they cannot be
+        made."""
+        try:
+            return trials_messages([(outcome, rec, start)])[0]
+        except Exception as exc:
+            self._failed(outcome, exc)
+            return None
+
+    def _failed(self, outcome: TrialOutcome, exc: Exception) -> None:
+        self.failures += 1
+        self.last_failure = f"trial {outcome.trial_id[:100]!r}: {type(exc).__name__}: {exc}"
 
     def _scene(self, source: tuple[str, str, Callable[[], mujoco.MjSpec]], t_ns: int,
                rec: TrialRecording) -> list[Output]:

@@ -7,7 +7,7 @@ the hand and object moving, fingertip forces, the camera with vision's annotatio
 a result's `recording` goes there, not into its JSON copy). Results come whole on
 `trials/{job}/recordings` (the orchestrator's copy on `results` leaves the recordings out).
 Every message of a job is on one time base, the job's simulated time (trials end to end as
-counted; `publish_time` keeps when the recorder received it); each file holds the job's spec
+counted; foxglove-sdk's native writer sets `publish_time` to it too); each file holds the job's spec
 and seed and, once it ended, its outcome as metadata, and the MJCF of every scene shown as an
 attachment.
 A job id is recorded only once the orchestrator confirms it (a verifier thread asks `jobs/{id}`),
@@ -48,7 +48,6 @@ from schemas.codec import WireError
 from schemas.jobs import JobEvent, JobStatus
 from schemas.keys import Keys
 from schemas.trials import IssuedReply
-from services.foxglove_channels import Attachment
 from services.issued import Ack, IssuedAsker, Ledgers
 from services.recorder_checks import TrialChecks
 from services.recorder_encoding import JobViews, encode_batch
@@ -329,15 +328,7 @@ class Recorder(TrialChecks):
             seg = self._files.open(job_id, view)
         else:
             self._files.by_job.move_to_end(job_id)
-        received, written = batch.received, 0
-        for out in encode_batch(view, batch, self._warn):
-            if isinstance(out, Attachment):
-                seg.writer.add_attachment(create_time=received, log_time=out.log_time,
-                                          name=out.name, media_type=out.media_type,
-                                          data=out.data)
-            else:
-                self._files.add(seg, *out, received)
-                written += 1
+        written = self._files.write(seg, encode_batch(view, batch, self._warn), batch.received)
         if batch.channel == "request":
             view.requests(batch.items)
         seg.dirty, seg.last_write = True, time.monotonic()

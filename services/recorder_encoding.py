@@ -1,19 +1,18 @@
 """How the recorder encodes a job's batches: the channels a segment may hold (ours in JSON with
 our models' JSON Schemas, then Foxglove's), each job's Foxglove view, and the MCAP messages of a
-batch on the job's time base."""
+batch on the job's time base (each named by its topic: `TOPICS` gives its channel)."""
 
 from __future__ import annotations
 
 import json
 from collections import OrderedDict
-from collections.abc import Iterator
 from functools import cache
 
 from bus.throttle import Throttle
 from schemas.export import json_schema
 from services import foxglove_frames as fx
 from services.foxglove_channels import TOPICS as FOXGLOVE_TOPICS
-from services.foxglove_channels import Attachment, Topic
+from services.foxglove_channels import Message, Output, Topic
 from services.recorder_ingest import CHANNELS, Batch
 
 
@@ -31,10 +30,6 @@ TOPICS: dict[str, Topic] = {
 
 WITHOUT_RECORDING = {"result": {"recording"}}
 """A result's JSON copy leaves its recording out: the Foxglove channels hold it."""
-
-Encoded = tuple[Topic, int, bytes] | Attachment
-"""One MCAP message (its channel, log time and data) or one attachment."""
-
 
 class JobViews:
     """Each job's time base and scenes (`foxglove_frames.JobView`), the latest `size` written
@@ -61,26 +56,23 @@ class JobViews:
         self._views.pop(job_id, None)
 
 
-def encode_batch(view: fx.JobView, batch: Batch, warn: Throttle) -> Iterator[Encoded]:
+def encode_batch(view: fx.JobView, batch: Batch, warn: Throttle) -> list[Output]:
     """Each item of a batch as its JSON message, then what it shows in Foxglove, each at its
     place on the job's time base (a trial Foxglove cannot show is warned about, its JSON kept)."""
-    channel = TOPICS[CHANNELS[batch.channel][0]]
-    for item in batch.items:
-        exclude = None
-        if batch.channel == "request":
-            t, shown = view.clock_ns, []
-        elif batch.channel == "result":
-            failures = view.failures
-            t, shown = view.outcome(item)
-            if view.failures > failures:
-                warn.warn("could not show trials in Foxglove", f"; the last: {view.last_failure}")
-            if getattr(item.result, "recording", None) is not None:
-                exclude = WITHOUT_RECORDING
-        else:
-            t, shown = view.event(item)
-        yield channel, t, item.model_dump_json(exclude=exclude).encode()
-        for out in shown:
-            if isinstance(out, Attachment):
-                yield out
-            else:
-                yield TOPICS[out.topic], out.log_time, out.data
+    topic = CHANNELS[batch.channel][0]
+    if batch.channel == "result":
+        failures = view.failures
+        placed = view.outcomes(batch.items)
+        if view.failures > failures:
+            warn.warn("could not show trials in Foxglove", f"; the last: {view.last_failure}")
+    elif batch.channel == "request":
+        placed = [(view.clock_ns, []) for _ in batch.items]
+    else:
+        placed = [view.event(item) for item in batch.items]
+    out: list[Output] = []
+    for item, (t, shown) in zip(batch.items, placed, strict=True):
+        exclude = WITHOUT_RECORDING if batch.channel == "result" and getattr(
+            item.result, "recording", None) is not None else None
+        out.append(Message(topic, t, item.model_dump_json(exclude=exclude).encode()))
+        out += shown
+    return out

@@ -1,7 +1,13 @@
 """A job's MCAP segment files: opening `<job>.mcap` (then `<job>.partN.mcap`) with the job's
 metadata, writing messages on their channels, finishing the least recently written past
 `max_open` or an idle one, flushing open chunks; and reading finished or unfinished files back
-as summaries (an unfinished file reads with `NonSeekingReader`)."""
+as summaries (an unfinished file reads with `NonSeekingReader`).
+
+The files are written by foxglove-sdk's native MCAP writer (Rust, one `foxglove.Context` a
+file so no job's channels reach another's file): the pure-Python `mcap` Writer cost 2.6 times
+its CPU a message (BENCHMARKS.md, "Recording"). Its messages' publish time is their log time;
+any MCAP reader (the `mcap` library's here) reads the files.
+"""
 
 from __future__ import annotations
 
@@ -15,17 +21,25 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions, MCAPWriter
 from mcap.reader import NonSeekingReader, make_reader
-from mcap.writer import CompressionType, Writer
 
 from schemas.jobs import JobEvent
 from schemas.versions import RECORDING_VERSION, NewerDataError
 from services import foxglove_frames as fx
-from services.foxglove_channels import Topic
+from services.foxglove_channels import Attachment, Output
+from services.recorder_encoding import TOPICS
 from services.recorder_ingest import CHANNELS
 from services.segments import segments
 
 log = logging.getLogger(__name__)
+
+
+WRITE_OPTIONS = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=256 * 1024,
+                                compression_threads=0, profile="")
+"""256 KiB zstd chunks, compressed on the writing thread (the recorder's cores are the
+services' and the workers')."""
 
 
 @dataclass
@@ -33,9 +47,11 @@ class Segment:
     """One open MCAP file of a job."""
 
     file: IO[bytes]
-    writer: Writer
-    channels: dict[str, int]
-    """Channel ids by topic, registered on first use."""
+    context: foxglove.Context
+    """The file's own: its channels reach only this file."""
+    writer: MCAPWriter
+    channels: dict[str, Any]
+    """Channels (`foxglove.BaseChannel`) by topic, made on first use."""
     path: Path
     last_write: float
     job_id: str
@@ -62,18 +78,29 @@ class SegmentFiles:
         self._lost = lost
 
     @staticmethod
-    def add(seg: Segment, topic: Topic, log_time: int, data: bytes, received: int) -> None:
-        """Write one message on `topic`, registering its schema and channel on first use."""
-        cid = seg.channels.get(topic.topic)
-        if cid is None:
-            sid = seg.writer.register_schema(name=topic.schema_name,
-                                             encoding=topic.schema_encoding, data=topic.schema)
-            cid = seg.channels[topic.topic] = seg.writer.register_channel(
-                topic=topic.topic, message_encoding=topic.encoding, schema_id=sid,
-                metadata={"job_id": seg.job_id, "segment": str(seg.number),
-                          "schema_version": str(RECORDING_VERSION),
-                          "recorder_shard": seg.shard})
-        seg.writer.add_message(cid, log_time=log_time, data=data, publish_time=received)
+    def write(seg: Segment, outputs: Iterable[Output], received: int) -> int:
+        """Write messages (each on its topic's channel, made with its schema on first use) and
+        attachments (created at `received`); how many messages were written."""
+        channels, n = seg.channels, 0
+        for out in outputs:
+            if isinstance(out, Attachment):
+                seg.writer.attach(log_time=out.log_time, create_time=received, name=out.name,
+                                  media_type=out.media_type, data=out.data)
+                continue
+            topic, log_time, data = out
+            channel = channels.get(topic)
+            if channel is None:  # foxglove.Channel would keep each one in a module-wide dict
+                t = TOPICS[topic]
+                channel = channels[topic] = seg.context._create_channel(
+                    topic, message_encoding=t.encoding,
+                    schema=foxglove.Schema(name=t.schema_name, encoding=t.schema_encoding,
+                                           data=t.schema),
+                    metadata={"job_id": seg.job_id, "segment": str(seg.number),
+                              "schema_version": str(RECORDING_VERSION),
+                              "recorder_shard": seg.shard})
+            channel.log(data, log_time, None)
+            n += 1
+        return n
 
     def open(self, job_id: str, view: fx.JobView) -> Segment:
         """Start the job's next segment file (with the job's metadata), finishing the least
@@ -87,15 +114,15 @@ class SegmentFiles:
             path = self.dir / f"{job_id}.part{n}.mcap"
         f = path.open("wb")
         try:
-            writer = Writer(f, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
-            writer.start(profile="", library="dexlab")
+            context = foxglove.Context()
+            writer = foxglove.open_mcap(f, context=context, writer_options=WRITE_OPTIONS)
             if view.status is not None:
-                writer.add_metadata("dexlab.job", fx.job_metadata(view.status))
+                writer.write_metadata("dexlab.job", fx.job_metadata(view.status))
         except BaseException:
             f.close()
             raise
         view.restart()
-        seg = self.by_job[job_id] = Segment(f, writer, {}, path, time.monotonic(),
+        seg = self.by_job[job_id] = Segment(f, context, writer, {}, path, time.monotonic(),
                                               job_id=job_id, number=n, shard=self.shard)
         self.peak_open = max(self.peak_open, len(self.by_job))
         return seg
@@ -108,14 +135,16 @@ class SegmentFiles:
         try:
             final = self.outcomes.pop(job_id, None)
             if final is not None:
-                seg.writer.add_metadata("dexlab.outcome", fx.outcome_metadata(final))
-            seg.writer.finish()
+                seg.writer.write_metadata("dexlab.outcome", fx.outcome_metadata(final))
+            seg.writer.close()
             seg.file.close()
         except Exception:
             self._lost(f"finishing {seg.path}", job_id)
             with suppress(OSError):
                 seg.file.close()
         finally:
+            for channel in seg.channels.values():
+                channel.close()
             del self.by_job[job_id]
 
     def flush(self, now: float, idle_s: float) -> None:
