@@ -5,9 +5,9 @@ when asked, the dashboard.
 (`python -m dexlab <service> ...`); the router may instead live in this process (the embedded
 default), and so may the store, the orchestrator shards and the recorder shards
 (`services_in_process`: the same services, each on its own session, as threads of this
-process; the tests run so unless they kill or freeze one of them, which saves three process
-start-ups a stack). Workers are always processes. Stopping sends SIGTERM, waits, then SIGKILLs
-whatever is left.
+process; the tests run so, which saves three process start-ups a stack, and name in `processes`
+the ones they kill, freeze or read the log of). Workers are always processes. Stopping sends
+SIGTERM, waits, then SIGKILLs whatever is left.
 """
 
 from __future__ import annotations
@@ -57,6 +57,8 @@ class Stack:
     """The recorders' `--linger-ms` (None: their default)."""
     services_in_process: bool = False
     """Run the store, orchestrator and recorder shards as threads of this process."""
+    processes: tuple[str, ...] = ()
+    """Roles ("store", "orchestrator", "recorder") that run as processes all the same."""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     services: dict[str, tuple[Running, zenoh.Session]] = field(default_factory=dict)
     """The services running in this process, by name, with their sessions."""
@@ -95,6 +97,10 @@ class Stack:
             self._spawn("router", "router", "--listen", self.endpoint)
             self._client_session(time.monotonic() + 30).close()  # listening before services start
 
+    def _in_process(self, role: str) -> bool:
+        """Whether `role` runs as threads of this process (else as its own process)."""
+        return self.services_in_process and role not in self.processes
+
     def _serve(self, name: str, role: str, shard: Shard | None = None) -> None:
         """Start one service in this process, on its own session, as its process would run."""
         linger = None if self.recorder_linger_ms is None else self.recorder_linger_ms / 1000.0
@@ -105,20 +111,20 @@ class Stack:
     def start_orchestrator(self, shard: int = 0) -> None:
         """Start one orchestrator shard ("orchestrator", or "orchestrator-I" of several)."""
         name = "orchestrator" if self.orchestrators == 1 else f"orchestrator-{shard}"
-        if self.services_in_process:
+        if self._in_process("orchestrator"):
             return self._serve(name, "orchestrator", Shard(shard, self.orchestrators))
         self._spawn(name, "orchestrator", *self._common(), "--data", str(self.data_dir),
                     "--shard", f"{shard}/{self.orchestrators}")
 
     def start_store(self) -> None:
-        if self.services_in_process:
+        if self._in_process("store"):
             return self._serve("store", "store")
         self._spawn("store", "store", *self._common(), "--data", str(self.data_dir))
 
     def start_recorder(self, shard: int = 0) -> None:
         """Start one recorder shard ("recorder", or "recorder-I" of several)."""
         name = "recorder" if self.recorders == 1 else f"recorder-{shard}"
-        if self.services_in_process:
+        if self._in_process("recorder"):
             return self._serve(name, "recorder", Shard(shard, self.recorders))
         linger = ([] if self.recorder_linger_ms is None
                   else ["--linger-ms", str(self.recorder_linger_ms)])
@@ -223,7 +229,7 @@ class Stack:
         """Send `sig` to one service's process (tests use SIGKILL and SIGSTOP)."""
         if name in self.services:
             raise ValueError(f"{name} runs in this process: no signal reaches it alone "
-                             "(start the stack without services_in_process)")
+                             "(name it in the stack's `processes`)")
         self.procs[name].send_signal(sig)
         if sig in (signal.SIGKILL, signal.SIGTERM):
             self.procs[name].wait(timeout=10)

@@ -65,8 +65,8 @@ def endpoint() -> str:
 @pytest.fixture
 def stack_factory(tmp_path: Path, endpoint: str) -> Iterator:
     """Build stacks on this test's port; every one is stopped when the test ends. The store,
-    orchestrator and recorder run as threads of the test's process unless the test asks for
-    processes (`services_in_process=False`: to kill, freeze or restart one, or read its log)."""
+    orchestrator and recorder run as threads of the test's process except those the test names
+    in `processes` (to kill, freeze or restart one, or read its log)."""
     made: list[Stack] = []
 
     def make(workers: int = 1, start: bool = True, **kw) -> Stack:

@@ -194,7 +194,8 @@ def test_a_trial_that_loses_every_lease_fails_with_the_reason_and_the_job_goes_o
 
 
 def test_results_the_orchestrator_never_committed_are_simply_rerun(tmp_path, endpoint):
-    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/batch")
+    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/batch",
+               services_in_process=True, processes=("orchestrator",))
     with st, Client(connect=st.endpoint, prefix=st.prefix) as dx:
         job = dx.submit(NullJob(trials=6, width=6, group=3))
         w = PlayedWorker(st.endpoint, st.keys, "w1")

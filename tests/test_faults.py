@@ -122,7 +122,7 @@ def test_frozen_worker_loses_its_lease_and_its_late_result_is_dropped(stack_fact
 
 @pytest.mark.slow(10)
 def test_store_restart_under_writes_and_lookups_loses_nothing_acknowledged(stack_factory):
-    st = stack_factory(services_in_process=False, workers=1)
+    st = stack_factory(processes=("store",), workers=1)
     stop = threading.Event()
     acked: list[int] = []
     answers: list[list[float]] = []

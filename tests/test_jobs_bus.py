@@ -135,7 +135,7 @@ def test_worker_killed_mid_trial_is_replaced(stack_factory):
 
 
 def test_orchestrator_restart_resumes_without_rerunning(stack_factory):
-    st = stack_factory(services_in_process=False, workers=1)
+    st = stack_factory(processes=("orchestrator",), workers=1)
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:
         job = dx.submit(small_table(generations=8))
         while job.status().trials_done < 12:

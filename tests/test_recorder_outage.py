@@ -32,7 +32,7 @@ from tests.test_recorder import KEYS, REAL, put, recorded, send_event
 
 
 def test_a_recorder_down_mid_job_loses_no_trial_of_the_recording(stack_factory):
-    st = stack_factory(services_in_process=False, workers=1)
+    st = stack_factory(processes=("recorder",), workers=1)
     records = st.data_dir / "records"
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:
         job = dx.submit(NullJob(trials=300, width=16, sleep_s=0.005, name="outage"))
@@ -57,7 +57,7 @@ def test_a_recorder_down_mid_job_loses_no_trial_of_the_recording(stack_factory):
 
 
 def test_a_recorder_back_after_its_job_ended_finishes_the_whole_recording(stack_factory):
-    st = stack_factory(services_in_process=False, workers=1)
+    st = stack_factory(processes=("recorder",), workers=1)
     records = st.data_dir / "records"
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:
         job = dx.submit(NullJob(trials=200, width=16, sleep_s=0.005, name="ended"))

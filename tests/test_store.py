@@ -23,7 +23,7 @@ def es_primitive(i: int, table: str = "t") -> Primitive:
 
 
 def test_put_get_list_delete_and_restart_loses_nothing(stack_factory):
-    st = stack_factory(services_in_process=False, workers=0)
+    st = stack_factory(processes=("store",), workers=0)
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:
         for i in range(20):
             reply = request(dx.session, dx.keys.store("put"), es_primitive(i), PutReply)

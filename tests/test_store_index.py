@@ -210,7 +210,7 @@ def test_only_the_orchestrator_and_an_admin_may_put_many() -> None:
 
 
 def test_put_many_and_lookup_many_over_the_bus(stack_factory) -> None:
-    st = stack_factory(services_in_process=False, workers=0)
+    st = stack_factory(processes=("store",), workers=0)
     table = [es(f"b.{r}.{g}", obj=r, goal=[float(g), 0.0]) for r in range(4) for g in range(6)]
     q = EsLookupQuery(table="t", hand_config=[0.15] * J_DIM, goal=[2.5, 0.0])
     with Client(connect=st.endpoint, prefix=st.prefix) as dx:

@@ -149,7 +149,7 @@ def test_a_job_of_a_newer_version_is_refused_naming_both_and_left_byte_for_byte(
     path = tmp_path / "data" / "orchestrator.sqlite"
     _newer_job(path)
     before = job_rows(path, "j-newer")
-    st = stack_factory(services_in_process=False, workers=0)
+    st = stack_factory(processes=("orchestrator",), workers=0)
     with Client(connect=st.endpoint, prefix=st.prefix, timeout=10) as dx:
         deadline = time.monotonic() + 30  # the unsent primitive of this version goes out
         while "j-done.p0" not in {p.id for p in dx.store.list()}:
