@@ -64,6 +64,9 @@ class DriverConfig:
     progress_s: float = 0.1
     """The most often a job's progress event is published: one due sooner is held, replaced by
     any later one, and published on a tick or before the job's next other event."""
+    record_leases_s: float = 0.5
+    """The longest a granted lease waits to be recorded when no commit comes first: a tick
+    writes it then, so a worker's round trip of a generation costs one transaction, not two."""
 
 
 class JobDriver:
@@ -441,7 +444,7 @@ class JobDriver:
     def _tick(self, now: float) -> None:
         """Publish held progress events that are due, re-issue expired and dead workers'
         leases, fail trials out of attempts, finish jobs whose primitives are all stored, and
-        record leases granted while idle."""
+        record leases granted `record_leases_s` ago with no commit since."""
         gone = self.workers.gone(now)
         lost = self.sched.expire(now)
         for w in gone:
@@ -460,7 +463,7 @@ class JobDriver:
             self._finish_stored()
             retry, self._retry = self._retry, set()
             failed.update({j: [] for j in retry if j in self.active and j not in failed})
-            if failed or self.sched.granted_unrecorded:
+            if failed or self.sched.unrecorded_for(time.monotonic()) >= self.cfg.record_leases_s:
                 self._commit(failed)
             else:
                 self._flush()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import threading
+import time
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -94,6 +95,7 @@ class Scheduler:
         self._leases: dict[TrialKey, LeaseInfo] = {}
         self._held: dict[str, int] = {}  # leases held, by worker
         self._granted: list[tuple[str, str, int, str]] = []
+        self._granted_at = 0.0  # when the oldest of `_granted` was granted (monotonic)
         self._tick = 0
         self._ranked: dict[str, list[tuple[int, int, str]]] = {}
         """By kind, a heap of (leased, last_served, job) of the jobs with queued trials of it,
@@ -258,6 +260,8 @@ class Scheduler:
         self._leases[(job_id, trial_id)] = info
         self._held[worker_id] = self._held.get(worker_id, 0) + 1
         q.leased += 1
+        if not self._granted:
+            self._granted_at = time.monotonic()
         self._granted.append((job_id, trial_id, t.attempts, worker_id))
         return Grant(job_id, trial_id, t.attempts, info.deadline, t.body, t.group)
 
@@ -265,6 +269,10 @@ class Scheduler:
     def granted_unrecorded(self) -> int:
         """Leases granted since the last `take_granted`."""
         return len(self._granted)
+
+    def unrecorded_for(self, now: float) -> float:
+        """How long (s, monotonic `now`) the oldest lease not yet taken has waited; 0 if none."""
+        return now - self._granted_at if self._granted else 0.0
 
     def take_granted(self) -> list[tuple[str, str, int, str]]:
         """`(job, trial, attempt, worker)` of the leases granted since the last call, for the
@@ -276,6 +284,8 @@ class Scheduler:
     def regrant(self, granted: list[tuple[str, str, int, str]]) -> None:
         """Give back what `take_granted` returned when it could not be written."""
         with self._lock:
+            if granted and not self._granted:
+                self._granted_at = time.monotonic()
             self._granted[:0] = granted
 
     def accept(self, job_id: str, trial_id: str, worker_id: str, attempt: int) -> str | None:

@@ -89,6 +89,14 @@ def counted(data_dir: Path, job_id: str, db: str = "orchestrator.sqlite") -> dic
                               (job_id,)).fetchall())
 
 
+def recorded_attempts(data_dir: Path, job_id: str) -> dict[str, int]:
+    """Each leased trial's recorded attempt number (written by a commit or by a tick once
+    `DriverConfig.record_leases_s` passed)."""
+    with sqlite3.connect(data_dir / "orchestrator.sqlite") as c:
+        return dict(c.execute("SELECT trial_id, attempts FROM trials WHERE job_id=? AND "
+                              "attempts > 0", (job_id,)).fetchall())
+
+
 def test_a_batch_counts_each_trial_once_and_only_from_its_live_lease(services):
     st, orchestrator = services
     orchestrator()
@@ -201,7 +209,8 @@ def test_results_the_orchestrator_never_committed_are_simply_rerun(tmp_path, end
         w = PlayedWorker(st.endpoint, st.keys, "w1")
         first = w.lease(6)
         assert [le.group for le in first] == ["g0"] * 3 + ["g1"] * 3
-        time.sleep(0.3)  # the orchestrator records the lease attempts on its next tick
+        until(lambda: recorded_attempts(st.data_dir, job.id) == {
+            le.trial_id: 1 for le in first}, 20, "the lease attempts were never recorded")
         st.kill("orchestrator", signal.SIGSTOP)
         w.put([w.outcome(le) for le in first])  # arrives, never committed
         time.sleep(0.2)
