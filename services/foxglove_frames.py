@@ -126,17 +126,15 @@ def force_arrows(contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     d = force / np.maximum(size, 1e-12)[:, None]
     rows = np.empty((len(contacts), 9))
     rows[:, :3] = contacts[:, :3]
-    q = rows[:, 3:7]
+    q = rows[:, 3:7]  # x y z w = 0, -dz, dy, 1 + dx
     q[:, 0] = 0.0
-    q[:, 1] = -d[:, 2]
-    q[:, 2] = d[:, 1]
+    q[:, 1:3] = d[:, 2:0:-1]
+    q[:, 1] *= -1.0
     q[:, 3] = 1.0 + d[:, 0]
     q[q[:, 3] < 1e-9] = (0.0, 0.0, 1.0, 0.0)  # d = -x: half a turn about z
     sq = q * q
     q /= np.sqrt(sq[:, 3] + sq[:, 0] + sq[:, 1] + sq[:, 2])[:, None]  # w first, as ever
-    length = size / NEWTONS_PER_M
-    rows[:, 7] = 0.75 * length
-    rows[:, 8] = 0.25 * length
+    rows[:, 7:] = np.multiply.outer(size / NEWTONS_PER_M, (0.75, 0.25))
     return size, rows
 
 

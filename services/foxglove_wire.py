@@ -111,33 +111,35 @@ the quaternion w x y z."""
 
 
 @lru_cache(maxsize=256)
-def _frames(parent: str, bodies: tuple[str, ...]) -> list[bytes]:
-    """Each transform's parent and child frame fields."""
-    return [field(2, parent.encode()) + field(3, b.encode()) for b in bodies]
+def _frames(parent: str, children: tuple[str, ...]) -> tuple[bytes, ...]:
+    """Fields 2 and 3 (a transform's parent and child frames, an entity's frame and id) of
+    each child."""
+    return tuple(field(2, parent.encode()) + field(3, c.encode()) for c in children)
 
 
 @lru_cache(maxsize=1024)
-def _heads(tag: int, sizes: tuple[int, ...], stamp_len: int) -> list[bytes]:
-    """The field headers (`tag`, length) of records of `sizes` and a timestamp field of
-    `stamp_len` bytes."""
-    return [bytes((tag,)) + varint(n + stamp_len) for n in sizes]
+def _leads(tag: int, fields: tuple[bytes, ...], size: int, stamp_len: int) -> list[bytes]:
+    """Each record's header (`tag`, and its length: its `fields`, `size` bytes more and a
+    timestamp field of `stamp_len` bytes last) and its fields."""
+    return [bytes((tag,)) + varint(len(f) + size + stamp_len) + f for f in fields]
 
 
 def frame_transforms(parent: str, bodies: Sequence[str], stamps: Sequence[bytes],
                      records: bytes, first: int) -> list[bytes]:
     """A `foxglove.FrameTransforms` message (parent -> each body) at each of `stamps`
     (`stamp`), of the `TRANSFORM` records (`Template.pack`) from record `first` on, one per
-    stamp and body (a stamp's bodies together)."""
+    stamp and body (a stamp's bodies together). Each transform's timestamp comes last (field
+    order is free in protobuf), so one `join` puts it in all of them."""
     frames = _frames(parent, tuple(bodies))
     size = len(TRANSFORM.data)
-    fixed = tuple(len(f) + size for f in frames)
     out, at = [], first * size
     for ts in stamps:
-        parts: list[bytes] = []
-        for head, frame in zip(_heads(0x0A, fixed, len(ts)), frames, strict=True):
-            parts += (head, ts, frame, records[at:at + size])
+        pieces = []
+        for lead in _leads(0x0A, frames, size, len(ts)):
+            pieces.append(lead + records[at:at + size])
             at += size
-        out.append(b"".join(parts))
+        pieces.append(b"")
+        out.append(ts.join(pieces))
     return out
 
 
@@ -148,8 +150,8 @@ def arrow(thickness: tuple[float, float], rgba: tuple[float, float, float, float
     orientation x y z w), shaft length and head length."""
     r, g, b, a = rgba
     return Template(field(7, field(1, _vec3(1, 0) + field(2, doubles(*(
-        (k + 1, Col(3 + k)) for k in range(4))))) + doubles(
-        (2, Col(7)), (3, thickness[0]), (4, Col(8)), (5, thickness[1]))
+        (k + 1, Col(3 + k)) for k in range(4))))) + doubles(  # the lengths side by side
+        (2, Col(7)), (4, Col(8)), (3, thickness[0]), (5, thickness[1]))
         + field(6, doubles((1, r), (2, g), (3, b), (4, a)))), 9)
 
 
@@ -158,20 +160,16 @@ def arrow_updates(frame: str, ids: Sequence[str], stamps: Sequence[bytes], recor
     """A `foxglove.SceneUpdate` at each of `stamps` of one entity per id (in `frame`), each
     holding its arrow, one of the records of `shape` (`arrow`, `Template.pack`) from record
     `first` on, where `shown` (indexed like the records) says so, else none; one record per
-    stamp and id (a stamp's ids together)."""
-    heads = _frames(frame, tuple(ids))  # an entity's frame_id and id are fields 2 and 3 too
+    stamp and id (a stamp's ids together). Each entity's timestamp comes last."""
+    fields = _frames(frame, tuple(ids))
     size = len(shape.data)
-    bare = tuple(len(h) for h in heads)
-    full = tuple(n + size for n in bare)
     out, k = [], first
     for ts in stamps:
-        parts: list[bytes] = []
-        for head, with_arrow, without in zip(heads, _heads(0x12, full, len(ts)),
-                                             _heads(0x12, bare, len(ts)), strict=True):
-            if shown[k]:
-                parts += (with_arrow, ts, head, records[k * size:(k + 1) * size])
-            else:
-                parts += (without, ts, head)
+        pieces = []
+        for with_arrow, without in zip(_leads(0x12, fields, size, len(ts)),
+                                       _leads(0x12, fields, 0, len(ts)), strict=True):
+            pieces.append(with_arrow + records[k * size:(k + 1) * size] if shown[k] else without)
             k += 1
-        out.append(b"".join(parts))
+        pieces.append(b"")
+        out.append(ts.join(pieces))
     return out
