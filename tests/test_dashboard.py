@@ -353,8 +353,8 @@ def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Stack, Se
         pytest.skip("the secure profile needs the openssl CLI")
     profile = init_profile(tmp_path_factory.mktemp("secure"), prefix=PREFIX)
     st = Stack(data_dir=tmp_path_factory.mktemp("secure-data"), prefix=PREFIX, workers=0,
-               endpoint=f"tls/127.0.0.1:{free_port()}", configs=profile.configs(),
-               dashboard=f"127.0.0.1:{free_port()}").start()
+               services_in_process=True, endpoint=f"tls/127.0.0.1:{free_port()}",
+               configs=profile.configs(), dashboard=f"127.0.0.1:{free_port()}").start()
     yield st, profile
     st.stop()
 

@@ -37,8 +37,10 @@ def test_lookups_flat_out_while_a_job_runs_see_no_errors(tmp_path, endpoint):
 
 @pytest.fixture
 def bounded_stack(tmp_path, endpoint):
-    """Router, store, recorder and an in-process orchestrator with a low active-job limit."""
-    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/load")
+    """Router, store, recorder and an orchestrator with a low active-job limit, all in this
+    process."""
+    st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, prefix="dexlab/load",
+               services_in_process=True)
     st.start_router()
     st.start_store()
     st.start_recorder()
