@@ -84,7 +84,7 @@ def test_counts_are_said_when_their_interval_ends_without_another_occurrence(cap
 @pytest.fixture
 def orchestrator(tmp_path: Path, endpoint: str) -> Iterator[tuple[Stack, Orchestrator]]:
     st = Stack(data_dir=tmp_path / "data", endpoint=endpoint, workers=0, recorders=0,
-               prefix="dexlab/throttle")
+               prefix="dexlab/throttle", services_in_process=True)
     st.start_router()
     st.start_store()
     session = open_session(endpoint)
