@@ -280,7 +280,13 @@ def test_dexlab_watch_streams_a_running_job_to_a_foxglove_client(stack, dx):
         assert f"ws://127.0.0.1:{port}" in line, watch.stderr.read().decode()
         # a bound on a hang, not a timing: the first recorded trial comes after the watch
         # process, the worker's first scene and a grasp, 13-15 s on a busy 2-core machine
-        log_time, payload = asyncio.run(first_message(port, "/world/transforms", 120))
+        try:
+            log_time, payload = asyncio.run(first_message(port, "/world/transforms", 120))
+        except TimeoutError:  # say what the watch and the job did meanwhile
+            watch.terminate()
+            _out, err = watch.communicate(timeout=10)
+            raise AssertionError(f"no transforms in 120 s; job {job.status()}; the watch's "
+                                 f"stderr: {err.decode()[-3000:]}") from None
         assert log_time > 0 and b"object" in payload  # a frame of the hand's trial
     finally:
         job.cancel()
