@@ -45,6 +45,8 @@ class RunFigures:
     recorder_cpu_ms_per_trial: float
     lease_p50_ms: float
     lease_p99_ms: float
+    sync_round_trip_ms: float | None = None
+    """One trial at a time on the same stack afterwards (`sync_round_trip_ms`), if asked."""
 
 
 def _probe(dx: Client, stop: threading.Event, rtts: list[float]) -> None:
@@ -85,9 +87,11 @@ def _pids(st: Stack, prefix: str) -> list[int]:
     return [p.pid for name, p in st.procs.items() if name.startswith(prefix)]
 
 
-def load_run(workers: int, trials: int, shards: int, port: int) -> RunFigures:
+def load_run(workers: int, trials: int, shards: int, port: int, sync: bool = False
+             ) -> RunFigures:
     """Counted trials/s and CPU per trial (all shards together) of the services with `workers`
-    null workers, on two null jobs a shard submitted at once."""
+    null workers, on two null jobs a shard submitted at once; with `sync`, then one trial's
+    synchronous round trip on the same stack (one stack less to start)."""
     with tempfile.TemporaryDirectory() as d, Stack(
             Path(d), _endpoint(port), workers=0, orchestrators=shards,
             router_in_process=False) as st, Client(connect=st.endpoint, timeout=30) as dx:
@@ -109,6 +113,7 @@ def load_run(workers: int, trials: int, shards: int, port: int) -> RunFigures:
         stop.set()
         probe.join(timeout=10)
         used = {n: sum(cpu_s(p) for p in pids) - before[n] for n, pids in services.items()}
+        sync_ms = _one_at_a_time_ms(dx) if sync else None
     counted = sum(s.trials_done + s.trials_failed for s in statuses)
     rtts.sort()
     return RunFigures(
@@ -117,17 +122,23 @@ def load_run(workers: int, trials: int, shards: int, port: int) -> RunFigures:
         router_cpu_ms_per_trial=used["router"] * 1e3 / counted,
         recorder_cpu_ms_per_trial=used["recorder"] * 1e3 / counted,
         lease_p50_ms=rtts[len(rtts) // 2] * 1e3 if rtts else float("nan"),
-        lease_p99_ms=rtts[int(len(rtts) * 0.99)] * 1e3 if rtts else float("nan"))
+        lease_p99_ms=rtts[int(len(rtts) * 0.99)] * 1e3 if rtts else float("nan"),
+        sync_round_trip_ms=sync_ms)
 
 
-def sync_round_trip_ms(port: int, trials: int = 200) -> float:
-    """One trial at a time (width 1, one worker): lease, run, result, tell, ask, lease."""
+def sync_round_trip_ms(port: int) -> float:
+    """One trial at a time on a stack of its own with one worker (`_one_at_a_time_ms`)."""
     with tempfile.TemporaryDirectory() as d, Stack(Path(d), _endpoint(port), workers=1) as st, \
             Client(connect=st.endpoint, timeout=30) as dx:
-        dx.submit(NullJob(trials=20, width=1)).wait(timeout=60)
-        t0 = time.perf_counter()
-        dx.submit(NullJob(trials=trials, width=1)).wait(timeout=300)
-        return (time.perf_counter() - t0) * 1e3 / trials
+        return _one_at_a_time_ms(dx)
+
+
+def _one_at_a_time_ms(dx: Client, trials: int = 200) -> float:
+    """One trial at a time (width 1): lease, run, result, tell, ask, lease; ms a trial."""
+    dx.submit(NullJob(trials=20, width=1)).wait(timeout=60)
+    t0 = time.perf_counter()
+    dx.submit(NullJob(trials=trials, width=1)).wait(timeout=300)
+    return (time.perf_counter() - t0) * 1e3 / trials
 
 
 def es_trial_ms(trials: int = 200) -> float:
@@ -165,7 +176,9 @@ def dispatch(workers: list[int], trials: int, shards: int, port: int, as_json: b
             per_kind[kind] = _null_runs(workers, trials, shards, port)
         else:
             per_kind[kind] = _es_runs(kind, warm, workers, seconds, port)
-    sync_ms = sync_round_trip_ms(port + len(workers) if port else 0)
+    null = per_kind.get("null")
+    sync_ms = (null[0].sync_round_trip_ms if null and null[0].sync_round_trip_ms is not None
+               else sync_round_trip_ms(port + len(workers) if port else 0))
     es_ms = es_trial_ms()
     print(f"one trial's synchronous round trip: {sync_ms:.2f} ms")
     print(f"one real es_trial: {es_ms:.2f} ms")
@@ -198,7 +211,7 @@ def _null_runs(workers: list[int], trials: int, shards: int, port: int) -> list[
     print(f"{'workers':>7} {'trials/s':>9} {'orch ms/trial':>13} {'router':>7} {'recorder':>8} "
           f"{'lease p50':>9} {'p99 ms':>7}", flush=True)
     for i, n in enumerate(workers):
-        r = load_run(n, trials, shards, port + i if port else 0)
+        r = load_run(n, trials, shards, port + i if port else 0, sync=i == 0 and shards == 1)
         runs.append(r)
         print(f"{r.workers:>7} {r.trials_per_s:>9.0f} {r.orchestrator_cpu_ms_per_trial:>13.3f} "
               f"{r.router_cpu_ms_per_trial:>7.3f} {r.recorder_cpu_ms_per_trial:>8.3f} "
