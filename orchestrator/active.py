@@ -28,9 +28,9 @@ class ActiveJob:
     """Each checkpoint log's length as written (where its next value goes)."""
     held_event: Callable[[], JobEvent] | None = None
     """A progress event waiting for its turn (made when it is published)."""
+    progress_at: float = 0.0  # when its last progress event was published (monotonic)
     parted: bool = field(init=False)
     """Its learner checkpoints in parts (asked once: a protocol check costs 10 us a call)."""
 
     def __post_init__(self) -> None:
         self.parted = isinstance(self.learner, PartedLearner)
-    progress_at: float = 0.0  # when its last progress event was published (monotonic)

@@ -232,24 +232,20 @@ class JobDB:
     def put_parts(self, c: sqlite3.Connection, job_id: str,
                   parts: dict[int, dict[str, Any]]) -> None:
         """Write (or replace) the given parts of a job's checkpoint (`PartedLearner`)."""
-        c.executemany("INSERT OR REPLACE INTO checkpoint_parts (job_id, idx, state) "
-                      "VALUES (?,?,?)",
-                      [(job_id, i, dumps(v)) for i, v in parts.items()])
+        self.write(c, Writes(parts=[(job_id, i, dumps(v)) for i, v in parts.items()]))
 
     def append_logs(self, c: sqlite3.Connection, job_id: str, logs: dict[int, list[Any]],
                     full: bool) -> None:
         """Append values to parts' logs (their histories, one row a value, so a part's row
-        keeps a constant size); `full` replaces every log of the job."""
-        base: dict[int, int] = {}
-        if full:
-            c.execute("DELETE FROM checkpoint_logs WHERE job_id=?", (job_id,))
-        else:  # one indexed MAX per part that grew: a GROUP BY over the job read every value
-            base = {i: c.execute("SELECT COALESCE(MAX(pos) + 1, 0) FROM checkpoint_logs "
-                                 "WHERE job_id=? AND idx=?", (job_id, i)).fetchone()[0]
-                    for i, values in logs.items() if values}
-        c.executemany("INSERT INTO checkpoint_logs (job_id, idx, pos, value) VALUES (?,?,?,?)",
-                      [(job_id, i, base.get(i, 0) + k, dumps(v))
-                       for i, values in logs.items() for k, v in enumerate(values)])
+        keeps a constant size); `full` replaces every log of the job. Each grown log's end is
+        read with one indexed `MAX` (the driver keeps its ends in memory and uses `write`)."""
+        base: dict[int, int] = {} if full else {
+            i: c.execute("SELECT COALESCE(MAX(pos) + 1, 0) FROM checkpoint_logs "
+                         "WHERE job_id=? AND idx=?", (job_id, i)).fetchone()[0]
+            for i, values in logs.items() if values}
+        self.write(c, Writes(cleared=[job_id] if full else [], logs=[
+            (job_id, i, base.get(i, 0) + k, dumps(v))
+            for i, values in logs.items() for k, v in enumerate(values)]))
 
     def checkpoint(self, row: JobRow) -> dict[str, Any]:
         """A job's whole checkpoint: its row's state with the stored parts, in order, under

@@ -265,11 +265,6 @@ class Scheduler:
         self._granted.append((job_id, trial_id, t.attempts, worker_id))
         return Grant(job_id, trial_id, t.attempts, info.deadline, t.body, t.group)
 
-    @property
-    def granted_unrecorded(self) -> int:
-        """Leases granted since the last `take_granted`."""
-        return len(self._granted)
-
     def unrecorded_for(self, now: float) -> float:
         """How long (s, monotonic `now`) the oldest lease not yet taken has waited; 0 if none."""
         return now - self._granted_at if self._granted else 0.0
